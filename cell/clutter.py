@@ -1,0 +1,201 @@
+"""Clutter: drop a part mix into the bin, settle it, and record the pile.
+
+Parts start on a grid of cells above the bin (no initial overlap), with uniformly random
+orientations, and fall in waves. Settling is judged by displacement over a window, not velocity
+(faceted parts report small velocities while at rest), with a timeout. Parts that end outside the
+bin are removed and recorded as escaped.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from cell.bin import BinSpec, inside_inner_volume, zone_of
+from cell.occupancy import mean_footprint_m2, occupancy
+from cell.part_body import spawn_part
+from cell.part_catalog import get_part
+from cell.part_model import PartModel
+from cell.se3 import T_from_pos_quat, inv_T, make_T, rotation_angle_rad
+from cell.world import World
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class SettleParams:
+    """When a pile counts as settled."""
+
+    window_s: float = 0.1
+    """Displacement is measured over windows of this length."""
+    max_translation_m: float = 5e-4
+    """Largest movement of any part over one window."""
+    max_rotation_rad: float = 0.005
+    """Largest rotation of any part over one window."""
+    timeout_s: float = 6.0
+    """Give up (and report unsettled) after this much simulated time."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SettleReport:
+    """How settling went."""
+
+    settled: bool
+    sim_time_s: float
+    steps: int
+
+
+@dataclasses.dataclass(frozen=True)
+class PlacedPart:
+    """One part resting in the bin."""
+
+    body_id: int
+    name: str
+    T_world_part: np.ndarray
+    """4x4 ground-truth pose (model frame = centre of mass)."""
+    zone: str
+    """Bin zone of the part's centre."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Pile:
+    """The settled pile: parts, escaped parts, occupancy and settling reports."""
+
+    parts: tuple[PlacedPart, ...]
+    escaped: tuple[str, ...]
+    """Names of parts that left the bin and were removed."""
+    occupancy: float
+    """Share of the inner floor covered from above, [0, 1]."""
+    settle: tuple[SettleReport, ...]
+    """One report per wave."""
+
+
+def body_poses(world: World, body_ids) -> np.ndarray:
+    """(N, 4, 4) world poses of bodies."""
+    out = []
+    for b in body_ids:
+        pos, quat = world.p.getBasePositionAndOrientation(b)
+        out.append(T_from_pos_quat(pos, quat))
+    return np.array(out).reshape(-1, 4, 4)
+
+
+def settle(world: World, body_ids, params: SettleParams = SettleParams()) -> SettleReport:
+    """Step until no body moves more than the tolerance over a window, or the timeout."""
+    dt = world.settings.time_step_s
+    window = max(1, int(round(params.window_s / dt)))
+    limit = int(round(params.timeout_s / dt))
+    steps = 0
+    prev = body_poses(world, body_ids)
+    while steps < limit:
+        world.step(window)
+        steps += window
+        now = body_poses(world, body_ids)
+        if not np.all(np.isfinite(now)):
+            raise FloatingPointError("physics produced a non-finite pose while settling")
+        dt_m = np.linalg.norm(now[:, :3, 3] - prev[:, :3, 3], axis=1) if len(now) else np.zeros(0)
+        dr = np.array([rotation_angle_rad(a[:3, :3], b[:3, :3]) for a, b in zip(now, prev)])
+        if np.all(dt_m < params.max_translation_m) and np.all(dr < params.max_rotation_rad):
+            return SettleReport(True, steps * dt, steps)
+        prev = now
+    return SettleReport(False, steps * dt, steps)
+
+
+def drop_slots(spec: BinSpec, cell_m: float, n: int, rng: np.random.Generator,
+               start_height_m: float) -> np.ndarray:
+    """(n, 3) bin-frame start positions on a grid of ``cell_m`` cells above the floor, in random order."""
+    nx = max(1, int(spec.inner_length_m // cell_m))
+    ny = max(1, int(spec.inner_width_m // cell_m))
+    layers = int(np.ceil(n / (nx * ny)))
+    xs = (np.arange(nx) - (nx - 1) / 2) * cell_m
+    ys = (np.arange(ny) - (ny - 1) / 2) * cell_m
+    slots = []
+    for k in range(layers):
+        layer = [(x, y, start_height_m + k * cell_m) for x in xs for y in ys]
+        slots += [layer[i] for i in rng.permutation(len(layer))]
+    return np.array(slots[:n])
+
+
+def _drop_wave(world: World, spec: BinSpec, models: list[PartModel], rng: np.random.Generator,
+               floor_clear_m: float) -> list[int]:
+    cell = max(m.diameter_m for m in models) * 1.05
+    start = max(spec.depth_m * 0.3, floor_clear_m) + cell / 2
+    slots = drop_slots(spec, cell, len(models), rng, start)
+    rots = Rotation.random(len(models), random_state=rng).as_matrix()
+    ids = []
+    for m, slot, R in zip(models, slots, rots):
+        jitter = rng.uniform(-0.1, 0.1, 2) * cell
+        T_bin = make_T(R, [slot[0] + jitter[0], slot[1] + jitter[1], slot[2]])
+        ids.append(spawn_part(world, m, spec.T_world_bin @ T_bin))
+    return ids
+
+
+def spawn_pile(world: World, spec: BinSpec, mix: list[str], rng: np.random.Generator,
+               count: int | None = None, fill_ratio: float | None = None, max_parts: int = 80,
+               weights: list[float] | None = None, settle_params: SettleParams = SettleParams(),
+               wave_size: int = 24) -> Pile:
+    """Drop parts drawn from ``mix`` into the bin until ``count`` parts or ``fill_ratio`` occupancy.
+
+    Exactly one of ``count`` and ``fill_ratio`` must be given. With ``fill_ratio`` parts are added
+    in waves, each sized from the mean footprint by a Poisson coverage model, until the occupancy
+    reaches the target or ``max_parts`` have been dropped.
+    """
+    if (count is None) == (fill_ratio is None):
+        raise ValueError("give exactly one of count and fill_ratio")
+    models = {n: get_part(n) for n in mix}
+    p = None if weights is None else np.asarray(weights, float) / np.sum(weights)
+    body_names: dict[int, str] = {}
+    reports, escaped = [], []
+    footprint = None
+    dropped = 0
+    while True:
+        if count is not None:
+            n_wave = min(wave_size, count - dropped)
+        else:
+            occ = _occupancy_of(world, spec, body_names)
+            if occ >= fill_ratio or dropped >= max_parts:
+                break
+            if footprint is None:
+                footprint = np.mean([mean_footprint_m2(m, rng, 8) for m in models.values()])
+            need = -spec.floor_area_m2 * (np.log(1 - fill_ratio) - np.log(1 - occ)) / footprint
+            n_wave = int(np.clip(np.ceil(need), 1, min(wave_size, max_parts - dropped)))
+        if n_wave <= 0:
+            break
+        names = list(rng.choice(mix, size=n_wave, p=p))
+        ids = _drop_wave(world, spec, [models[n] for n in names], rng, floor_clear_m=0.02)
+        body_names.update(zip(ids, names))
+        dropped += n_wave
+        reports.append(settle(world, list(body_names), settle_params))
+        escaped += _remove_escaped(world, spec, body_names)
+        if count is not None and dropped >= count:
+            break
+    T_bin_world = inv_T(spec.T_world_bin)
+    ids = sorted(body_names)
+    poses = body_poses(world, ids)
+    zones = zone_of(spec, (T_bin_world @ poses)[:, :3, 3]) if ids else []
+    parts = tuple(PlacedPart(b, body_names[b], T, str(z)) for b, T, z in zip(ids, poses, zones))
+    occ = _occupancy_of(world, spec, body_names)
+    log.info("pile: %d parts, %d escaped, occupancy %.2f", len(parts), len(escaped), occ)
+    return Pile(parts=parts, escaped=tuple(escaped), occupancy=occ, settle=tuple(reports))
+
+
+def _occupancy_of(world: World, spec: BinSpec, body_names: dict[int, str]) -> float:
+    ids = list(body_names)
+    T_bin_world = inv_T(spec.T_world_bin)
+    poses = body_poses(world, ids)
+    return occupancy(spec, [(get_part(body_names[b]), T_bin_world @ T) for b, T in zip(ids, poses)])
+
+
+def _remove_escaped(world: World, spec: BinSpec, body_names: dict[int, str]) -> list[str]:
+    """Remove bodies whose centre is outside the bin's inner volume; their names."""
+    T_bin_world = inv_T(spec.T_world_bin)
+    gone = []
+    for b in list(body_names):
+        pos, _ = world.p.getBasePositionAndOrientation(b)
+        p_bin = (T_bin_world @ np.append(pos, 1.0))[:3]
+        if not inside_inner_volume(spec, p_bin, margin_m=0.005)[0]:
+            log.warning("part %s (body %d) escaped the bin at %s; removed", body_names[b], b, np.round(p_bin, 3))
+            world.p.removeBody(b)
+            gone.append(body_names.pop(b))
+    return gone

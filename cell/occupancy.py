@@ -1,0 +1,79 @@
+"""Bin occupancy: the share of the inner floor covered by parts seen from straight above.
+
+Each posed convex piece projects onto the floor as a convex polygon; their union is rasterised on a
+grid (2 mm by default). This is the "visible-bin occupancy" of the paper, independent of any camera.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from cell.bin import BinSpec, zone_of
+from cell.part_model import PartModel
+from cell.se3 import transform_points
+
+CELL_M = 0.002
+
+
+def footprint_mask(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], cell_m: float = CELL_M) -> np.ndarray:
+    """(rows, cols) uint8 mask over the inner floor; 1 where a part lies above. Rows run along x.
+
+    ``parts`` holds (model, T_bin_part) pairs.
+    """
+    rows = int(round(spec.inner_length_m / cell_m))
+    cols = int(round(spec.inner_width_m / cell_m))
+    mask = np.zeros((rows, cols), np.uint8)
+    origin = np.array([-spec.inner_length_m / 2, -spec.inner_width_m / 2])
+    for model, T in parts:
+        for piece in model.pieces:
+            xy = transform_points(T, piece.vertices)[:, :2]
+            rc = (xy - origin) / cell_m
+            hull = cv2.convexHull(rc[:, ::-1].astype(np.float32))  # (col, row) = cv2's (x, y)
+            cv2.fillConvexPoly(mask, np.round(hull).astype(np.int32), 1)
+    return mask
+
+
+def _cell_centres(spec: BinSpec, shape, cell_m: float):
+    """(X, Y) bin-frame coordinates of the grid cell centres, each of ``shape``."""
+    x = -spec.inner_length_m / 2 + (np.arange(shape[0]) + 0.5) * cell_m
+    y = -spec.inner_width_m / 2 + (np.arange(shape[1]) + 0.5) * cell_m
+    return np.meshgrid(x, y, indexing="ij")
+
+
+def occupancy(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], cell_m: float = CELL_M) -> float:
+    """Share of the inner floor area covered from above, in [0, 1]."""
+    return float(footprint_mask(spec, parts, cell_m).mean())
+
+
+def zone_occupancy(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], cell_m: float = CELL_M) -> dict:
+    """Occupancy of each of the five zones, {zone: share in [0, 1]}."""
+    mask = footprint_mask(spec, parts, cell_m)
+    X, Y = _cell_centres(spec, mask.shape, cell_m)
+    rows, cols = mask.shape
+    zones = zone_of(spec, np.column_stack([X.ravel(), Y.ravel()])).reshape(rows, cols)
+    return {z: float(mask[zones == z].mean()) for z in sorted(set(zones.ravel()))}
+
+
+def local_occupancy(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], p_bin_m: np.ndarray,
+                    radius_m: float = 0.05, cell_m: float = CELL_M) -> np.ndarray:
+    """(N,) occupancy within ``radius_m`` of each (N, 2|3) floor point (bin frame), excluding nothing."""
+    mask = footprint_mask(spec, parts, cell_m)
+    X, Y = _cell_centres(spec, mask.shape, cell_m)
+    out = []
+    for q in np.atleast_2d(p_bin_m):
+        near = (X - q[0]) ** 2 + (Y - q[1]) ** 2 <= radius_m ** 2
+        out.append(float(mask[near].mean()) if near.any() else 0.0)
+    return np.array(out)
+
+
+def mean_footprint_m2(model: PartModel, rng: np.random.Generator, samples: int = 16) -> float:
+    """Mean area covered by one part lying in a random orientation (for fill-ratio planning)."""
+    from scipy.spatial.transform import Rotation
+
+    probe = BinSpec(inner_length_m=2 * model.diameter_m + 0.01, inner_width_m=2 * model.diameter_m + 0.01)
+    areas = []
+    for R in Rotation.random(samples, random_state=rng).as_matrix():
+        T = np.eye(4)
+        T[:3, :3] = R
+        areas.append(occupancy(probe, [(model, T)], cell_m=0.001) * probe.floor_area_m2)
+    return float(np.mean(areas))

@@ -1,0 +1,99 @@
+"""The World: owns one PyBullet client in DIRECT mode and the physics settings.
+
+Every body, camera and tool takes a World; no library code touches PyBullet's module-global client.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsSettings:
+    """Physics parameters, set explicitly rather than left to PyBullet's defaults."""
+
+    time_step_s: float = 1.0 / 240.0
+    """Simulation step, seconds."""
+    gravity_m_s2: float = 9.81
+    """Magnitude of gravity along world -z, m/s^2 (PyBullet's default is 0)."""
+    solver_iterations: int = 50
+    """Constraint-solver iterations per step."""
+    lateral_friction: float = 0.6
+    """Default Coulomb friction coefficient for parts and bin."""
+    spinning_friction: float = 0.002
+    """Torsional friction, N*m per N (PyBullet's default 0 lets lying cylinders spin forever)."""
+    rolling_friction: float = 0.0002
+    """Rolling friction, m (PyBullet's default 0 lets round parts roll forever)."""
+    restitution: float = 0.0
+    """Bounciness of parts."""
+
+
+class World:
+    """One PyBullet physics world in DIRECT mode; a context manager that disconnects on exit.
+
+    ``world.p`` is the BulletClient; pass the World to whatever needs physics.
+    """
+
+    def __init__(self, settings: PhysicsSettings | None = None):
+        self.settings = settings or PhysicsSettings()
+        self.p = BulletClient(connection_mode=pybullet.DIRECT)
+        s = self.settings
+        self.p.setGravity(0.0, 0.0, -s.gravity_m_s2)
+        self.p.setPhysicsEngineParameter(
+            fixedTimeStep=s.time_step_s,
+            numSolverIterations=s.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+        )
+        self.sim_time_s = 0.0
+
+    # -- lifetime -------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the client (idempotent)."""
+        if getattr(self, "p", None) is not None:
+            try:
+                self.p.disconnect()
+            except pybullet.error:
+                pass
+            self.p = None
+
+    def __enter__(self) -> "World":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        self.close()
+
+    # -- stepping and state ---------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance the simulation by ``n`` fixed steps."""
+        for _ in range(n):
+            self.p.stepSimulation()
+        self.sim_time_s += n * self.settings.time_step_s
+
+    def save_state(self) -> int:
+        """Snapshot of all bodies' state in memory; pass the id to :meth:`restore_state`."""
+        return self.p.saveState()
+
+    def restore_state(self, state_id: int) -> None:
+        """Return every body to a snapshot taken by :meth:`save_state` (same bodies must exist)."""
+        self.p.restoreState(stateId=state_id)
+
+    def set_dynamics_defaults(self, body_id: int, link: int = -1) -> None:
+        """Apply the world's friction and restitution defaults to one body link."""
+        s = self.settings
+        self.p.changeDynamics(
+            body_id,
+            link,
+            lateralFriction=s.lateral_friction,
+            spinningFriction=s.spinning_friction,
+            rollingFriction=s.rolling_friction,
+            restitution=s.restitution,
+        )

@@ -1,0 +1,119 @@
+"""Pinhole RGB-D camera rendered with PyBullet's TinyRenderer.
+
+Camera frame: OpenCV convention (x right, y down, z forward), as in BOP. ``T_world_cam`` maps camera
+coordinates into the world. Intrinsics follow TinyRenderer's pixel placement (PLATFORM-NOTES):
+``fx = fy = (H/2) / tan(fov_v/2)``, ``cx = W/2``, ``cy = H/2 - 1``; with the common "+0.5 pixel
+centre" convention back-projection is off by millimetres at oblique views.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from cell.se3 import inv_T, look_at_T
+from cell.world import World
+
+GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+"""Maps OpenCV camera axes to OpenGL camera axes (y up, looking along -z)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics for a ``width_px`` x ``height_px`` image with vertical field of view."""
+
+    width_px: int = 640
+    height_px: int = 480
+    fov_v_deg: float = 50.0
+    near_m: float = 0.1
+    far_m: float = 3.0
+
+    @property
+    def fy_px(self) -> float:
+        return (self.height_px / 2) / np.tan(np.radians(self.fov_v_deg) / 2)
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) camera matrix."""
+        f = self.fy_px
+        return np.array([[f, 0.0, self.width_px / 2], [0.0, f, self.height_px / 2 - 1.0], [0.0, 0.0, 1.0]])
+
+    @staticmethod
+    def from_focal(width_px: int, height_px: int, f_px: float, **kw) -> "Intrinsics":
+        """Intrinsics from a focal length in pixels (square pixels; TinyRenderer fixes the centre)."""
+        return Intrinsics(width_px, height_px, float(np.degrees(2 * np.arctan(height_px / 2 / f_px))), **kw)
+
+
+@dataclasses.dataclass(frozen=True)
+class RGBD:
+    """One rendered frame."""
+
+    rgb: np.ndarray
+    """(H, W, 3) uint8."""
+    depth_m: np.ndarray
+    """(H, W) float32 metric depth along the optical axis; 0 where nothing was hit or dropped."""
+    seg: np.ndarray
+    """(H, W) int32 body id per pixel, -1 for background."""
+
+
+def mount_pose(target_world_m, distance_m: float, tilt_deg: float, azimuth_deg: float) -> np.ndarray:
+    """T_world_cam for a camera ``distance_m`` from ``target``, tilted ``tilt_deg`` from vertical.
+
+    The camera sits on the side given by ``azimuth_deg`` (0 = +x, 90 = +y) and looks at the target;
+    image "up" points away from the robot (+x) when looking straight down.
+    """
+    t, a = np.radians(tilt_deg), np.radians(azimuth_deg)
+    direction = np.array([np.sin(t) * np.cos(a), np.sin(t) * np.sin(a), np.cos(t)])
+    eye = np.asarray(target_world_m, float) + distance_m * direction
+    return look_at_T(eye, target_world_m, up_hint=np.array([1.0, 0.0, 0.0]) if tilt_deg < 1 else np.array([0.0, 0.0, 1.0]))
+
+
+class Camera:
+    """A camera in a World at a fixed mount pose."""
+
+    def __init__(self, world: World, intrinsics: Intrinsics, T_world_cam: np.ndarray):
+        self.world = world
+        self.intrinsics = intrinsics
+        self.T_world_cam = np.asarray(T_world_cam, float)
+
+    def _matrices(self):
+        i = self.intrinsics
+        view = inv_T(self.T_world_cam @ GL_FROM_CV)
+        proj = self.world.p.computeProjectionMatrixFOV(i.fov_v_deg, i.width_px / i.height_px, i.near_m, i.far_m)
+        return view.T.ravel().tolist(), proj
+
+    def render(self) -> RGBD:
+        """Render RGB, metric depth and instance segmentation (TinyRenderer, no shadows)."""
+        i = self.intrinsics
+        view, proj = self._matrices()
+        p = self.world.p
+        _, _, rgba, depth_buf, seg = p.getCameraImage(
+            i.width_px, i.height_px, viewMatrix=view, projectionMatrix=proj,
+            renderer=p.ER_TINY_RENDERER, shadow=0, flags=p.ER_NO_SEGMENTATION_MASK * 0,
+        )
+        rgba = np.asarray(rgba, np.uint8).reshape(i.height_px, i.width_px, 4)
+        d = np.asarray(depth_buf, np.float64).reshape(i.height_px, i.width_px)
+        z = i.far_m * i.near_m / (i.far_m - (i.far_m - i.near_m) * d)
+        seg = np.asarray(seg, np.int64).reshape(i.height_px, i.width_px)
+        z[seg < 0] = 0.0
+        return RGBD(rgb=rgba[..., :3].copy(), depth_m=z.astype(np.float32), seg=seg.astype(np.int32))
+
+
+def pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
+    """(H, W, 3) camera-frame directions with z = 1 for every pixel."""
+    K = intrinsics.K
+    v, u = np.mgrid[0:intrinsics.height_px, 0:intrinsics.width_px].astype(np.float64)
+    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+
+
+def backproject(depth_m: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None = None):
+    """Camera-frame points (N, 3) of valid pixels and their (N, 2) integer (row, col).
+
+    Pixels with depth 0 (no return) are skipped, as are pixels outside ``mask`` when given.
+    """
+    valid = depth_m > 0
+    if mask is not None:
+        valid &= mask
+    rows, cols = np.nonzero(valid)
+    rays = pixel_rays(intrinsics)[rows, cols]
+    return rays * depth_m[rows, cols, None], np.column_stack([rows, cols])
