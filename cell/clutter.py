@@ -134,7 +134,7 @@ def _drop_wave(world: World, spec: BinSpec, models: list[PartModel], rng: np.ran
 def spawn_pile(world: World, spec: BinSpec, mix: list[str], rng: np.random.Generator,
                count: int | None = None, fill_ratio: float | None = None, max_parts: int = 80,
                weights: list[float] | None = None, settle_params: SettleParams = SettleParams(),
-               wave_size: int = 24) -> Pile:
+               wave_size: int = 40) -> Pile:
     """Drop parts drawn from ``mix`` into the bin until ``count`` parts or ``fill_ratio`` occupancy.
 
     Exactly one of ``count`` and ``fill_ratio`` must be given. With ``fill_ratio`` parts are added

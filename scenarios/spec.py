@@ -1,0 +1,187 @@
+"""Scenario specs: TOML files parsed into typed, strictly validated dataclasses.
+
+Every key has a type, a documented meaning and an allowed range; an unknown key, a wrong type or an
+out-of-range value raises :class:`ScenarioError` naming the file, the key, the value and what is
+allowed. Lengths are in mm and angles in degrees here (as a user writes them); :mod:`scenarios.scene`
+converts to metres and radians.
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import typing
+from pathlib import Path
+
+from cell.part_catalog import PART_NAMES, HELD_OUT
+
+FILES_DIR = Path(__file__).parent / "files"
+MIX_GROUPS = {"all": list(PART_NAMES), "seen": [n for n in PART_NAMES if n not in HELD_OUT],
+              "held-out": list(HELD_OUT)}
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names file, key, value and what is allowed."""
+
+
+def _f(default, doc: str, lo=None, hi=None, choices=None):
+    return dataclasses.field(default=default, metadata={"doc": doc, "range": (lo, hi), "choices": choices})
+
+
+@dataclasses.dataclass(frozen=True)
+class BinSection:
+    inner_length_mm: float = _f(320.0, "inner size front to rear", 100, 800)
+    inner_width_mm: float = _f(240.0, "inner size left to right", 100, 600)
+    depth_mm: float = _f(200.0, "inner wall height (bin depth)", 80, 360)
+    wall_thickness_mm: float = _f(10.0, "wall and floor thickness", 2, 40)
+
+
+@dataclasses.dataclass(frozen=True)
+class PartsSection:
+    mix: tuple = _f(("seen",), "part names, or the groups 'seen', 'held-out', 'all'")
+    weights: tuple = _f((), "relative draw weight per entry of the expanded mix (empty: uniform)")
+    count: int = _f(0, "number of parts to drop (0: use fill_ratio)", 0, 150)
+    fill_ratio: float = _f(0.0, "target top-down floor occupancy (0: use count)", 0.0, 0.95)
+    max_parts: int = _f(90, "most parts dropped when filling to fill_ratio", 1, 150)
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraSection:
+    width_px: int = _f(640, "image width", 64, 1920)
+    height_px: int = _f(480, "image height", 48, 1080)
+    fov_deg: float = _f(50.0, "vertical field of view", 15, 100)
+    distance_mm: float = _f(800.0, "distance from the camera to the bin floor centre", 250, 2500)
+    tilt_deg: float = _f(20.0, "tilt of the viewing axis from vertical", 0, 60)
+    azimuth_deg: float = _f(180.0, "side the camera leans from (0 = rear, 180 = robot side)", -360, 360)
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorSection:
+    clean: bool = _f(False, "turn every sensor effect off")
+    axial_noise_base_mm: float = _f(0.6, "axial noise sigma at 0.4 m", 0, 20)
+    axial_noise_quadratic_mm: float = _f(1.9, "growth of axial sigma per (m - 0.4)^2", 0, 50)
+    lateral_noise_px: float = _f(0.4, "sigma of lateral jitter", 0, 5)
+    dark_noise_factor: float = _f(1.8, "axial noise multiplier on dark material", 1, 10)
+    incidence_dropout_start_deg: float = _f(65.0, "incidence where dropout starts", 0, 90)
+    incidence_dropout_full_deg: float = _f(85.0, "incidence where every pixel drops", 0, 90)
+    specular_dropout: float = _f(0.25, "share of specular pixels lost", 0, 1)
+    flying_pixel_prob: float = _f(0.5, "chance an edge pixel flies", 0, 1)
+    edge_threshold_mm: float = _f(8.0, "depth jump that counts as an edge", 0.5, 200)
+    holes_per_mpx: float = _f(25.0, "random holes per million pixels", 0, 2000)
+    hole_radius_px: float = _f(4.0, "mean hole radius", 0.5, 100)
+    global_dropout: float = _f(0.0, "share of all pixels dropped", 0, 0.6)
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    name: str = _f("unnamed", "scenario name")
+    description: str = _f("", "one line shown by 'binpick scenarios'")
+    bin: BinSection = dataclasses.field(default_factory=BinSection, metadata={"doc": "bin geometry"})
+    parts: PartsSection = dataclasses.field(default_factory=PartsSection, metadata={"doc": "part mix"})
+    camera: CameraSection = dataclasses.field(default_factory=CameraSection, metadata={"doc": "camera"})
+    sensor: SensorSection = dataclasses.field(default_factory=SensorSection, metadata={"doc": "sensor model"})
+    source: str = _f("<defaults>", "file the scenario came from")
+
+    def expanded_mix(self) -> list[str]:
+        """Part names of the mix, groups expanded, duplicates removed, order kept."""
+        names: list[str] = []
+        for entry in self.parts.mix:
+            for n in MIX_GROUPS.get(entry, [entry]):
+                if n not in names:
+                    names.append(n)
+        return names
+
+
+def _type_name(t) -> str:
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string",
+            tuple: "a list"}.get(t, str(t))
+
+
+def _check_value(where: str, key: str, value, field: dataclasses.Field, ftype):
+    lo, hi = field.metadata.get("range", (None, None))
+    if ftype is bool:
+        ok = isinstance(value, bool)
+    elif ftype is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif ftype is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif ftype is str:
+        ok = isinstance(value, str)
+    elif ftype is tuple:
+        ok = isinstance(value, list)
+        value = tuple(value) if ok else value
+    else:
+        ok = False
+    if not ok:
+        raise ScenarioError(f"{where}: {key} = {value!r} has the wrong type; expected {_type_name(ftype)}")
+    if lo is not None and not (lo <= value <= hi):
+        raise ScenarioError(f"{where}: {key} = {value!r} is out of range; allowed {lo} to {hi}")
+    return value
+
+
+def _build(cls, table: dict, where: str, prefix: str):
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "source"}
+    kwargs = {}
+    for key, value in table.items():
+        full = f"{prefix}{key}"
+        if key not in fields:
+            raise ScenarioError(f"{where}: unknown key {full!r}; allowed keys here: {', '.join(fields)}")
+        ftype = hints[key]
+        if dataclasses.is_dataclass(ftype):
+            if not isinstance(value, dict):
+                raise ScenarioError(f"{where}: {full} must be a table [{full}]")
+            kwargs[key] = _build(ftype, value, where, f"{full}.")
+        else:
+            kwargs[key] = _check_value(where, full, value, fields[key], ftype)
+    return cls(**kwargs)
+
+
+def _validate(s: Scenario, where: str) -> None:
+    known = set(PART_NAMES) | set(MIX_GROUPS)
+    for n in s.parts.mix:
+        if not isinstance(n, str) or n not in known:
+            raise ScenarioError(f"{where}: parts.mix entry {n!r} is not a part or group; allowed: "
+                                f"{', '.join(sorted(MIX_GROUPS))}, {', '.join(PART_NAMES)}")
+    if not s.parts.mix:
+        raise ScenarioError(f"{where}: parts.mix is empty; name at least one part or group")
+    if s.parts.weights and len(s.parts.weights) != len(s.expanded_mix()):
+        raise ScenarioError(f"{where}: parts.weights has {len(s.parts.weights)} entries; the expanded mix has "
+                            f"{len(s.expanded_mix())} ({', '.join(s.expanded_mix())})")
+    if any(not isinstance(w, (int, float)) or w < 0 for w in s.parts.weights):
+        raise ScenarioError(f"{where}: parts.weights = {list(s.parts.weights)!r}; allowed: numbers >= 0")
+    if (s.parts.count > 0) == (s.parts.fill_ratio > 0):
+        raise ScenarioError(f"{where}: set exactly one of parts.count (1-150) and parts.fill_ratio (0.05-0.95); "
+                            f"got count = {s.parts.count}, fill_ratio = {s.parts.fill_ratio}")
+    if 0 < s.parts.fill_ratio < 0.05:
+        raise ScenarioError(f"{where}: parts.fill_ratio = {s.parts.fill_ratio} is out of range; allowed 0.05 to 0.95")
+    if s.sensor.incidence_dropout_full_deg <= s.sensor.incidence_dropout_start_deg:
+        raise ScenarioError(f"{where}: sensor.incidence_dropout_full_deg = {s.sensor.incidence_dropout_full_deg} "
+                            f"must exceed sensor.incidence_dropout_start_deg = {s.sensor.incidence_dropout_start_deg}")
+
+
+def parse_scenario(text: str, where: str = "<string>") -> Scenario:
+    """Parse and validate scenario TOML text; ``where`` names the file in errors."""
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{where}: not valid TOML: {e}") from None
+    s = _build(Scenario, table, where, "")
+    s = dataclasses.replace(s, source=where)
+    _validate(s, where)
+    return s
+
+
+def scenario_files() -> dict[str, Path]:
+    """Bundled scenario files by name."""
+    return {p.stem: p for p in sorted(FILES_DIR.glob("*.toml"))}
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A bundled scenario by name ('dense') or a scenario file by path."""
+    bundled = scenario_files()
+    path = bundled.get(name_or_path, Path(name_or_path))
+    if not path.is_file():
+        raise ScenarioError(f"no scenario {name_or_path!r}: not a file, and not one of the bundled "
+                            f"scenarios ({', '.join(bundled)})")
+    return parse_scenario(path.read_text(), str(path))

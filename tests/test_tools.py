@@ -1,0 +1,98 @@
+import numpy as np
+import pytest
+
+from cell.arm import Arm
+from cell.clutter import settle
+from cell.part_body import spawn_part
+from cell.part_catalog import get_part
+from cell.se3 import make_T, rot_x
+from cell.tools import ParallelJaw, SuctionCup
+
+
+def down(xyz):
+    """TCP pose pointing straight down at a world point."""
+    return make_T(rot_x(np.pi), xyz)
+
+
+def place(world, name, xy=(0.40, 0.0)):
+    m = get_part(name)
+    body = spawn_part(world, m, make_T(t=[xy[0], xy[1], m.extents_m[2] / 2 + 0.001]))
+    settle(world, [body])
+    return body
+
+
+def z_of(world, body):
+    return world.p.getBasePositionAndOrientation(body)[0][2]
+
+
+def suction_lift(world, body, x, y=0.0):
+    arm = Arm(world, "suction")
+    cup = SuctionCup(arm)
+    top = world.p.getAABB(body)[1][2]
+    arm.set_q(arm.solve_ik(down([x, y, top + 0.05])))
+    arm.move_linear(down([x, y, top + 0.002]), speed_m_s=0.05)
+    seal = cup.activate()
+    z0 = z_of(world, body)
+    arm.move_linear(down([x, y, top + 0.22]), speed_m_s=0.2, on_step=cup.monitor)
+    return seal, z_of(world, body) - z0, cup
+
+
+def test_suction_lifts_part_20cm_with_seal(floor_world):
+    body = place(floor_world, "gearbox_housing")
+    seal, lift, cup = suction_lift(floor_world, body, 0.40)
+    assert seal.ok and seal.body == body
+    assert lift > 0.19
+    assert not cup.lost_seal
+
+
+def test_suction_fails_on_edge(floor_world):
+    body = place(floor_world, "gearbox_housing")
+    # the housing is 48 mm long: 2.8 cm off centre the cup rim hangs over the edge
+    seal, lift, _ = suction_lift(floor_world, body, 0.428)
+    assert not seal.ok and seal.reason in ("rim_miss", "not_flat")
+    assert lift < 0.005
+
+
+def test_suction_fails_over_hole(floor_world):
+    body = place(floor_world, "sleeve_short")  # a tube standing on end: the cup centre is over the bore
+    seal, lift, _ = suction_lift(floor_world, body, 0.40)
+    assert not seal.ok
+    assert lift < 0.005
+
+
+def test_jaw_lifts_box_shaped_part(floor_world):
+    arm = Arm(floor_world, "jaw")
+    jaw = ParallelJaw(arm)
+    body = place(floor_world, "stepped_block")
+    jaw.set_opening(0.07)
+    arm.set_q(arm.solve_ik(down([0.40, 0.0, 0.10])))
+    arm.move_linear(down([0.40, 0.0, 0.012]), speed_m_s=0.05)
+    gap = jaw.close()
+    assert gap == pytest.approx(get_part("stepped_block").extents_m[1], abs=0.003)
+    z0 = z_of(floor_world, body)
+    arm.move_linear(down([0.40, 0.0, 0.21]), speed_m_s=0.2, on_step=jaw.hold)
+    assert z_of(floor_world, body) - z0 > 0.18
+
+
+def test_ik_round_trip(world):
+    arm = Arm(world, "suction")
+    T = down([0.45, 0.1, 0.15])
+    q = arm.solve_ik(T)
+    assert q is not None
+    arm.set_q(q)
+    T_got = arm.T_world_tcp()
+    assert np.linalg.norm(T_got[:3, 3] - T[:3, 3]) < 1e-3
+
+
+def test_trajectory_following_tracks_within_tolerance(world):
+    arm = Arm(world, "suction")
+    q0 = arm.q()
+    q1 = q0 + np.array([0.3, 0.2, -0.2, 0.1, 0.2, 0.3])
+    t = np.linspace(0, 1.5, 60)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])
+    ds = 0.5 * np.pi / t[-1] * np.sin(np.pi * t / t[-1])
+    q = q0 + s[:, None] * (q1 - q0)
+    qd = ds[:, None] * (q1 - q0)
+    tr = arm.follow(t, q, qd)
+    assert tr.max_joint_error_rad < np.radians(1.0)
+    assert tr.final_joint_error_rad < np.radians(0.1)
