@@ -4,11 +4,32 @@ Every body, camera and tool takes a World; no library code touches PyBullet's mo
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import dataclasses
 import logging
+import os
+import sys
 
-import pybullet
-from pybullet_utils.bullet_client import BulletClient
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence what PyBullet's C code prints on stdout (build time, argv) at import and connect."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        ctypes.CDLL(None).fflush(None)  # C stdio buffers still hold the text: flush it into /dev/null
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+with _quiet_stdout():
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +62,8 @@ class World:
 
     def __init__(self, settings: PhysicsSettings | None = None):
         self.settings = settings or PhysicsSettings()
-        self.p = BulletClient(connection_mode=pybullet.DIRECT)
+        with _quiet_stdout():
+            self.p = BulletClient(connection_mode=pybullet.DIRECT)
         s = self.settings
         self.p.setGravity(0.0, 0.0, -s.gravity_m_s2)
         self.p.setPhysicsEngineParameter(

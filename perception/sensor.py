@@ -15,6 +15,7 @@ Each surviving pixel gets a confidence in [0, 1] from its incidence angle, its l
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import cv2
 import numpy as np
@@ -158,7 +159,8 @@ def _depth_edges(z: np.ndarray, valid: np.ndarray, threshold_m: float):
     big = np.where(valid, z, np.nan)
     pad = np.pad(big, 1, mode="edge")
     neigh = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:], big])
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN neighbourhoods (no return) are expected
         z_near = np.nanmin(neigh, axis=0)
         z_far = np.nanmax(neigh, axis=0)
     edge = valid & np.isfinite(z_near) & (z_far - z_near > threshold_m)

@@ -1,0 +1,163 @@
+"""The ``binpick`` command line: a thin layer over library calls.
+
+Heavy imports (pybullet, torch, trimesh) happen inside the commands, so ``binpick --help`` is fast.
+Errors in user input exit with code 2 and a one-line message, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+log = logging.getLogger("binpick")
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit code 2."""
+
+
+# -- commands --------------------------------------------------------------------------------------
+def cmd_scenarios(args) -> int:
+    from scenarios.spec import load_scenario, scenario_files
+
+    if args.action == "check":
+        if not args.file:
+            raise UsageError("binpick scenarios check needs a FILE")
+        s = load_scenario(args.file)
+        print(f"{args.file}: ok ({s.name}: {', '.join(s.expanded_mix())})")
+        return 0
+    for name, path in scenario_files().items():
+        s = load_scenario(str(path))
+        print(f"{name:14s} {s.description}")
+    return 0
+
+
+def cmd_parts(args) -> int:
+    from cell.part_catalog import PART_NAMES, get_part
+
+    for n in PART_NAMES:
+        m = get_part(n)
+        sym = ("continuous " if m.symmetries_continuous else "") + f"{len(m.symmetries_discrete) + 1}-fold"
+        print(f"{n:16s} {m.family:9s} {m.material:9s} {m.mass_kg * 1000:6.1f} g  diameter {m.diameter_m * 1000:5.1f} mm"
+              f"  symmetry {sym}{'  HELD-OUT' if m.held_out else ''}")
+    return 0
+
+
+def cmd_scene(args) -> int:
+    from scenarios.scene import build_scene
+    from scenarios.scene_images import write_scene_images
+    from scenarios.spec import load_scenario
+
+    s = load_scenario(args.scenario)
+    t0 = time.perf_counter()
+    with build_scene(s, args.seed) as scene:
+        files = write_scene_images(scene, Path(args.out))
+        print(f"scene {s.name} seed {args.seed}: {len(scene.pile.parts)} parts, {len(scene.pile.escaped)} escaped, "
+              f"occupancy {scene.pile.occupancy * 100:.0f} %, {time.perf_counter() - t0:.1f} s")
+    for f in files:
+        print(f"  {f}")
+    return 0
+
+
+def cmd_export_bop(args) -> int:
+    from scenarios.bop_export import write_models, write_scene
+    from scenarios.scene import build_scene
+    from scenarios.seeds import scene_seed
+    from scenarios.spec import load_scenario
+
+    s = load_scenario(args.scenario)
+    if args.scenes < 1:
+        raise UsageError(f"--scenes must be at least 1, not {args.scenes}")
+    out = Path(args.out)
+    write_models(out)
+    progress = _progress(args.scenes, "scenes")
+    for k in range(args.scenes):
+        with build_scene(s, scene_seed(args.seed, k)) as scene:
+            write_scene(scene, out, k, clean=args.clean)
+        progress.update(1)
+    progress.close()
+    print(f"wrote {args.scenes} scenes of {s.name} to {out}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from scenarios.bench import bench_scene
+
+    if args.what != "scene":
+        raise UsageError(f"unknown benchmark {args.what!r}; available: scene")
+    result = bench_scene(args.scenario, repeats=args.repeats, seed=args.seed)
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        for k, v in result.items():
+            print(f"{k:28s} {v}")
+    return 0
+
+
+def _progress(total: int, unit: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, disable=not sys.stderr.isatty())
+
+
+# -- parser ----------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="binpick", description="Bin-picking cell simulator with end-to-end pick evaluation.")
+    ap.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("scenarios", help="list the bundled scenarios, or check a scenario file")
+    p.add_argument("action", nargs="?", choices=["list", "check"], default="list")
+    p.add_argument("file", nargs="?", help="scenario file for 'check'")
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("parts", help="list the part catalog")
+    p.set_defaults(func=cmd_parts)
+
+    p = sub.add_parser("scene", help="build, settle and render one scene; write images and ground truth")
+    p.add_argument("scenario", help="bundled scenario name or TOML file")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="out/scene")
+    p.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("export-bop", help="write scenes as a BOP-format dataset")
+    p.add_argument("scenario")
+    p.add_argument("--scenes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--clean", action="store_true", help="store noise-free depth and RGB")
+    p.set_defaults(func=cmd_export_bop)
+
+    p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
+    p.add_argument("what", choices=["scene"])
+    p.add_argument("--scenario", default="dense")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.func(args)
+    except UsageError as e:
+        print(f"binpick: error: {e}", file=sys.stderr)
+        return 2
+    except Exception as e:  # user-facing errors from the library layers
+        from cell.part_catalog import UnknownPart
+        from scenarios.spec import ScenarioError
+
+        if isinstance(e, (ScenarioError, UnknownPart, FileNotFoundError)):
+            print(f"binpick: error: {e}", file=sys.stderr)
+            return 2
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())
