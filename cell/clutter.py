@@ -34,7 +34,7 @@ class SettleParams:
     """Largest movement of any part over one window."""
     max_rotation_rad: float = 0.005
     """Largest rotation of any part over one window."""
-    timeout_s: float = 6.0
+    timeout_s: float = 8.0
     """Give up (and report unsettled) after this much simulated time."""
 
 

@@ -27,10 +27,41 @@ def footprint_mask(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], cel
     for model, T in parts:
         for piece in model.pieces:
             xy = transform_points(T, piece.vertices)[:, :2]
-            rc = (xy - origin) / cell_m
-            hull = cv2.convexHull(rc[:, ::-1].astype(np.float32))  # (col, row) = cv2's (x, y)
-            cv2.fillConvexPoly(mask, np.round(hull).astype(np.int32), 1)
+            rc = (xy - origin) / cell_m - 0.5  # cell (i, j) has its centre at (i, j)
+            hull = cv2.convexHull(rc[:, ::-1].astype(np.float32))[:, 0].astype(np.float64)  # (col, row)
+            inner = _shrink_convex(hull, 0.5)
+            if inner is not None:
+                cv2.fillConvexPoly(mask, np.round(inner * 16).astype(np.int32), 1, shift=4)
     return mask
+
+
+def _shrink_convex(poly: np.ndarray, d: float) -> np.ndarray | None:
+    """Offset a convex (K, 2) polygon inward by ``d``; None if it vanishes.
+
+    OpenCV fills every pixel the outline touches; shrinking by half a pixel makes the fill count
+    the cells whose centres lie inside, so areas come out unbiased.
+    """
+    if len(poly) < 3:
+        return None
+    area2 = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    sign = 1.0 if area2 > 0 else -1.0
+    edges = np.roll(poly, -1, axis=0) - poly
+    normals = sign * np.column_stack([edges[:, 1], -edges[:, 0]]) / np.maximum(np.linalg.norm(edges, axis=1), 1e-12)[:, None]
+    # inward normal is -normals; each edge line moves by d inward: n . x = n . p - d
+    n = -normals
+    c = np.sum(n * poly, axis=1) + d
+    out = []
+    for i in range(len(poly)):
+        j = (i - 1) % len(poly)
+        A = np.array([n[j], n[i]])
+        if abs(np.linalg.det(A)) < 1e-12:
+            continue
+        out.append(np.linalg.solve(A, [c[j], c[i]]))
+    out = np.array(out)
+    if len(out) < 3:
+        return None
+    area_out = np.sum(out[:, 0] * np.roll(out[:, 1], -1) - np.roll(out[:, 0], -1) * out[:, 1])
+    return out if np.sign(area_out) == np.sign(area2) and abs(area_out) > 1e-9 else None
 
 
 def _cell_centres(spec: BinSpec, shape, cell_m: float):

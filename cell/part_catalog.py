@@ -74,7 +74,9 @@ def sleeve(outer_radius_mm, inner_radius_mm, length_mm):
 
 def flanged_sleeve(outer_radius_mm, inner_radius_mm, length_mm, flange_radius_mm, flange_mm):
     ri, ro, L, rf, tf = (v * MM for v in (inner_radius_mm, outer_radius_mm, length_mm, flange_radius_mm, flange_mm))
-    return pc.annulus(ri, ro, L - tf, z0_m=tf) + pc.annulus(ri, rf, tf, z0_m=0.0)
+    # the flange ring reaches 1 mm into the tube wall and its wedges are turned half a facet: overlapping
+    # pieces union cleanly, coincident faces do not
+    return pc.annulus(ri, ro, L, z0_m=0.0) + pc.annulus(ro - 0.001, rf, tf, z0_m=0.0, angle_start_rad=np.pi / pc.SECTIONS)
 
 
 def round_cap(radius_mm, height_mm, wall_mm):
@@ -208,6 +210,7 @@ HELD_OUT = tuple(n for n, d in DEFS.items() if d.held_out)
 FAMILIES = tuple(sorted({d.family for d in DEFS.values()}))
 
 _CACHE: dict[str, PartModel] = {}
+_CUSTOM: dict[str, PartModel] = {}
 
 
 def part_def(name: str) -> PartDef:
@@ -218,14 +221,17 @@ def part_def(name: str) -> PartDef:
         raise UnknownPart(name, list(PART_NAMES) + sorted(_CUSTOM)) from None
 
 
-_CUSTOM: dict[str, PartModel] = {}
-
 
 def register_part(model: PartModel) -> None:
     """Add a user's part (e.g. from :func:`cell.mesh_import.part_from_mesh_file`) to the catalog."""
     if model.name in DEFS:
         raise ValueError(f"part name {model.name!r} is taken by a built-in category")
     _CUSTOM[model.name] = model
+
+
+def is_registered(name: str) -> bool:
+    """True for built-in categories and parts added with :func:`register_part`."""
+    return name in DEFS or name in _CUSTOM
 
 
 def get_part(name: str) -> PartModel:

@@ -78,18 +78,10 @@ class PartModel:
 def union_of_pieces(pieces: list[trimesh.Trimesh]) -> trimesh.Trimesh:
     """Watertight boolean union of convex pieces (manifold3d backend).
 
-    Pieces that only touch share faces exactly, which boolean engines resolve poorly; each piece is
-    grown by 0.05 % about its centroid (micrometres) so that neighbours overlap instead.
+    Builders avoid pieces that share faces only partly (coincident faces leave near-duplicate
+    vertices); pieces that overlap, or that share whole faces exactly, union cleanly.
     """
-    grown = []
-    for p in pieces:
-        q = p.copy()
-        c = q.centroid
-        q.apply_translation(-c)
-        q.apply_scale(1.0005)
-        q.apply_translation(c)
-        grown.append(q)
-    return trimesh.boolean.union(grown, engine="manifold")
+    return trimesh.boolean.union(list(pieces), engine="manifold")
 
 
 def build_part_model(name: str, family: str, material: str, held_out: bool,
@@ -106,6 +98,7 @@ def build_part_model(name: str, family: str, material: str, held_out: bool,
     if mesh is None:
         mesh = pieces[0].copy() if len(pieces) == 1 else union_of_pieces(pieces)
     mesh = mesh.copy()
+    mesh.merge_vertices()  # as any reader of the exported file will; must not open the surface
     if not mesh.is_watertight:
         raise ValueError(f"part {name!r}: surface mesh is not watertight")
     if mesh.volume < 0:

@@ -55,11 +55,14 @@ def annulus(r_in_m: float, r_out_m: float, height_m: float, z0_m: float | None =
     n = max(1, int(round(sections * angle_span_rad / (2 * np.pi))))
     z0 = -height_m / 2 if z0_m is None else z0_m
     angles = angle_start_rad + np.linspace(0.0, angle_span_rad, n + 1)
+    unit = np.column_stack([np.cos(angles), np.sin(angles)])
+    if np.isclose(angle_span_rad, 2 * np.pi):
+        unit[-1] = unit[0]  # close the ring exactly, or neighbouring wedges share no vertices
     T = _axis_T(axis)
     T[:3, 3] = center_m
     pieces = []
-    for a0, a1 in zip(angles[:-1], angles[1:]):
-        c = np.array([[np.cos(a0), np.sin(a0)], [np.cos(a1), np.sin(a1)]])
+    for k in range(n):
+        c = unit[k:k + 2]
         poly = np.vstack([r_in_m * c, r_out_m * c[::-1]])
         piece = prism(poly, height_m, z0)[0]
         piece.apply_transform(T)

@@ -52,6 +52,10 @@ class PhysicsSettings:
     """Rolling friction, m (PyBullet's default 0 lets round parts roll forever)."""
     restitution: float = 0.0
     """Bounciness of parts."""
+    linear_damping: float = 0.1
+    """Velocity damping of free bodies, 1/s (PyBullet's default 0.04 lets piles creep for seconds)."""
+    angular_damping: float = 0.1
+    """Angular velocity damping of free bodies, 1/s."""
 
 
 class World:
@@ -118,4 +122,6 @@ class World:
             spinningFriction=s.spinning_friction,
             rollingFriction=s.rolling_friction,
             restitution=s.restitution,
+            linearDamping=s.linear_damping,
+            angularDamping=s.angular_damping,
         )

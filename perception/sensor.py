@@ -75,7 +75,7 @@ class Observation:
 
 def axial_sigma_m(z_m: np.ndarray, incidence_rad: np.ndarray, params: SensorParams) -> np.ndarray:
     """Axial depth-noise sigma, metres, for ranges (m) and incidence angles (rad)."""
-    theta = np.clip(incidence_rad, 0.0, np.radians(89.0))
+    theta = np.clip(incidence_rad, 0.0, np.radians(80.0))  # the model is fitted up to about 70-80 degrees
     base = params.axial_noise_base_mm + params.axial_noise_quadratic_mm * (z_m - 0.4) ** 2
     return 1e-3 * (base + 0.1 * theta ** 2 / (np.pi / 2 - theta) ** 2)
 

@@ -11,7 +11,8 @@ import numpy as np
 
 from cell.bin import BinBodies, BinSpec, spawn_bin
 from cell.clutter import Pile, SettleParams, spawn_pile
-from cell.part_catalog import get_part
+from cell.mesh_import import part_from_mesh_file
+from cell.part_catalog import get_part, is_registered, register_part
 from cell.se3 import inv_T
 from cell.world import World
 from perception.camera import Camera, Intrinsics, RGBD, mount_pose
@@ -84,6 +85,13 @@ class Scene:
         return np.array([T_cam_world @ p.T_world_part for p in self.pile.parts]).reshape(-1, 4, 4)
 
 
+def register_custom_parts(s: Scenario) -> None:
+    """Convex-decompose (cached) and register the scenario's own mesh files as parts."""
+    for path in s.custom_mesh_paths():
+        if not is_registered(path.stem):
+            register_part(part_from_mesh_file(path, path.stem))
+
+
 def build_scene(s: Scenario, seed: int, settle_params: SettleParams = SettleParams()) -> Scene:
     """Build, settle, render and observe one scene of scenario ``s`` with ``seed``."""
     pile_seq, sensor_seq = np.random.SeedSequence(seed).spawn(2)
@@ -91,6 +99,7 @@ def build_scene(s: Scenario, seed: int, settle_params: SettleParams = SettlePara
     try:
         spec = bin_spec(s)
         bodies = spawn_bin(world, spec)
+        register_custom_parts(s)
         mix = s.expanded_mix()
         pile = spawn_pile(world, spec, mix, np.random.default_rng(pile_seq),
                           count=s.parts.count or None, fill_ratio=s.parts.fill_ratio or None,

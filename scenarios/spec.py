@@ -42,6 +42,8 @@ class PartsSection:
     count: int = _f(0, "number of parts to drop (0: use fill_ratio)", 0, 150)
     fill_ratio: float = _f(0.0, "target top-down floor occupancy (0: use count)", 0.0, 0.95)
     max_parts: int = _f(90, "most parts dropped when filling to fill_ratio", 1, 150)
+    custom_meshes: tuple = _f((), "your own watertight meshes (STL/OBJ/PLY, mm, relative to this file), "
+                                  "added to the mix as parts named by file stem")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,9 +83,14 @@ class Scenario:
     sensor: SensorSection = dataclasses.field(default_factory=SensorSection, metadata={"doc": "sensor model"})
     source: str = _f("<defaults>", "file the scenario came from")
 
+    def custom_mesh_paths(self) -> list[Path]:
+        """Absolute paths of ``parts.custom_meshes`` (relative entries are taken from the file's folder)."""
+        base = Path(self.source).parent if self.source != "<defaults>" else Path.cwd()
+        return [(base / p).resolve() for p in self.parts.custom_meshes]
+
     def expanded_mix(self) -> list[str]:
         """Part names of the mix, groups expanded, duplicates removed, order kept."""
-        names: list[str] = []
+        names: list[str] = [Path(p).stem for p in self.parts.custom_meshes]
         for entry in self.parts.mix:
             for n in MIX_GROUPS.get(entry, [entry]):
                 if n not in names:
@@ -143,7 +150,13 @@ def _validate(s: Scenario, where: str) -> None:
         if not isinstance(n, str) or n not in known:
             raise ScenarioError(f"{where}: parts.mix entry {n!r} is not a part or group; allowed: "
                                 f"{', '.join(sorted(MIX_GROUPS))}, {', '.join(PART_NAMES)}")
-    if not s.parts.mix:
+    for path in s.custom_mesh_paths():
+        if not path.is_file() or path.suffix.lower() not in (".stl", ".obj", ".ply"):
+            raise ScenarioError(f"{where}: parts.custom_meshes entry {str(path)!r} is not an STL, OBJ or PLY file")
+        if path.stem in PART_NAMES:
+            raise ScenarioError(f"{where}: parts.custom_meshes entry {path.name!r} is named like the built-in "
+                                f"part {path.stem!r}; rename the file")
+    if not s.parts.mix and not s.parts.custom_meshes:
         raise ScenarioError(f"{where}: parts.mix is empty; name at least one part or group")
     if s.parts.weights and len(s.parts.weights) != len(s.expanded_mix()):
         raise ScenarioError(f"{where}: parts.weights has {len(s.parts.weights)} entries; the expanded mix has "

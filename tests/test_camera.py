@@ -1,0 +1,57 @@
+import numpy as np
+import pytest
+
+from cell.se3 import inv_T, make_T, transform_points
+from perception.camera import Camera, Intrinsics, backproject, mount_pose
+
+
+def plane_world(world):
+    """A large static box whose top face is the plane z = 0."""
+    p = world.p
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[1, 1, 0.05])
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[1, 1, 0.05])
+    return p.createMultiBody(0, col, vis, basePosition=[0, 0, -0.05])
+
+
+def test_intrinsics_follow_tinyrenderer_convention():
+    i = Intrinsics(640, 480, 50.0)
+    assert i.K[0, 0] == pytest.approx(240 / np.tan(np.radians(25)))
+    assert i.K[0, 2] == 320 and i.K[1, 2] == 239
+    j = Intrinsics.from_focal(640, 480, i.fy_px)
+    assert j.fov_v_deg == pytest.approx(50.0)
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 35.0])
+def test_backprojection_lies_on_known_geometry(world, tilt_deg):
+    plane_world(world)
+    p = world.p
+    box = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05, 0.04, 0.03]),
+                            p.createVisualShape(p.GEOM_BOX, halfExtents=[0.05, 0.04, 0.03]),
+                            basePosition=[0.02, -0.03, 0.03])
+    cam = Camera(world, Intrinsics(640, 480, 50.0), mount_pose([0, 0, 0], 0.7, tilt_deg, 200.0))
+    frame = cam.render()
+    # interior pixels only: erode masks by 2 px so that edge pixels (half on, half off) are excluded
+    import cv2
+
+    for body, check in ((0, lambda q: np.abs(q[:, 2])), (box, None)):
+        mask = cv2.erode((frame.seg == body).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        pts_cam, _ = backproject(frame.depth_m, cam.intrinsics, mask)
+        q = transform_points(cam.T_world_cam, pts_cam)
+        if body == 0:
+            err = np.abs(q[:, 2])
+        else:  # distance to the box surface (points are on its visible faces)
+            local = q - [0.02, -0.03, 0.03]
+            err = np.min(np.abs(np.abs(local) - [0.05, 0.04, 0.03]), axis=1)
+        assert len(err) > 500
+        assert np.percentile(err, 99) < 1e-3, f"{tilt_deg} deg: 99th percentile error {np.percentile(err, 99) * 1000:.2f} mm"
+
+
+def test_mount_pose_looks_at_target():
+    T = mount_pose([0.4, 0.0, 0.0], 0.8, 25.0, 180.0)
+    optical_axis = T[:3, 2]
+    to_target = np.array([0.4, 0.0, 0.0]) - T[:3, 3]
+    assert np.allclose(optical_axis, to_target / np.linalg.norm(to_target))
+    assert np.degrees(np.arccos(-optical_axis[2])) == pytest.approx(25.0)
+    assert T[0, 3] < 0.4  # leans toward the robot side (azimuth 180)
+    assert np.allclose(inv_T(T) @ T, np.eye(4))
+    assert np.allclose(make_T(), np.eye(4))

@@ -1,0 +1,37 @@
+import json
+import subprocess
+import sys
+import time
+
+
+def run(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "scenarios.cli", *args], capture_output=True, text=True, **kw)
+
+
+def test_help_is_fast_and_imports_nothing_heavy():
+    code = ("import sys, runpy; sys.argv=['binpick','--help']\n"
+            "try:\n    runpy.run_module('scenarios.cli', run_name='__main__')\nexcept SystemExit: pass\n"
+            "heavy = [m for m in ('torch', 'pybullet', 'trimesh', 'fcl', 'ompl') if m in sys.modules]\n"
+            "print('HEAVY', heavy)")
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert "HEAVY []" in r.stdout
+    assert "export-bop" in r.stdout
+    assert time.perf_counter() - t0 < 5.0  # generous: a shared machine; the point is no heavy import
+
+
+def test_scenarios_list_has_one_line_each():
+    r = run("scenarios")
+    assert r.returncode == 0
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    assert len(lines) >= 5 and any(ln.startswith("dense") for ln in lines)
+
+
+def test_scene_command_writes_images_and_ground_truth(tmp_path):
+    r = run("scene", "sparse", "--seed", "3", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    for f in ("rgb.png", "depth.png", "segmentation.png", "ground_truth.json"):
+        assert (tmp_path / f).stat().st_size > 1000
+    gt = json.loads((tmp_path / "ground_truth.json").read_text())
+    assert len(gt["parts"]) == 12 and all("zone" in p and 0 <= p["visib_fract"] <= 1 for p in gt["parts"])
+    assert "pybullet build time" not in r.stdout

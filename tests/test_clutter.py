@@ -1,0 +1,52 @@
+import numpy as np
+import pytest
+
+from cell.bin import BinSpec, inside_inner_volume, spawn_bin
+from cell.clutter import SettleParams, spawn_pile
+from cell.occupancy import occupancy
+from cell.part_catalog import get_part, part_names
+from cell.se3 import inv_T, make_T
+from cell.world import World
+from scenarios.scene import build_scene
+from scenarios.spec import load_scenario, scenario_files
+
+
+def pile_poses(seed, count=8):
+    with World() as w:
+        spec = BinSpec()
+        spawn_bin(w, spec)
+        pile = spawn_pile(w, spec, part_names(False), np.random.default_rng(seed), count=count)
+        return [p.name for p in pile.parts], np.array([p.T_world_part for p in pile.parts])
+
+
+def test_same_seed_same_pile_other_seed_other_pile():
+    names_a, poses_a = pile_poses(5)
+    names_b, poses_b = pile_poses(5)
+    names_c, poses_c = pile_poses(6)
+    assert names_a == names_b and np.array_equal(poses_a, poses_b)
+    assert names_a != names_c or not np.allclose(poses_a, poses_c, atol=1e-3)
+
+
+@pytest.mark.parametrize("name", sorted(scenario_files()))
+def test_every_scenario_settles_within_timeout_inside_the_bin(name):
+    s = load_scenario(name)
+    params = SettleParams()
+    with build_scene(s, seed=11) as scene:
+        assert scene.pile.settle, "no settling happened"
+        for r in scene.pile.settle:
+            assert r.sim_time_s <= params.timeout_s + 1e-9
+        assert scene.pile.settle[-1].settled, "the final wave did not settle within the timeout"
+        T_bin_world = inv_T(scene.bin.T_world_bin)
+        centres = np.array([(T_bin_world @ p.T_world_part)[:3, 3] for p in scene.pile.parts])
+        assert inside_inner_volume(scene.bin, centres).all()
+        if s.parts.fill_ratio:
+            assert scene.pile.occupancy >= s.parts.fill_ratio - 0.05 or len(scene.pile.parts) >= s.parts.max_parts
+        else:
+            assert len(scene.pile.parts) + len(scene.pile.escaped) == s.parts.count
+
+
+def test_occupancy_of_a_flat_box_is_its_footprint():
+    spec = BinSpec(inner_length_m=0.2, inner_width_m=0.2)
+    m = get_part("stepped_block")  # footprint 50 x 32 mm lying flat
+    occ = occupancy(spec, [(m, make_T(t=[0.0, 0.0, 0.02]))], cell_m=0.001)
+    assert occ == pytest.approx(0.05 * 0.032 / 0.04, rel=0.05)

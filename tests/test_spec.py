@@ -1,0 +1,63 @@
+import subprocess
+import sys
+
+import pytest
+
+from scenarios.spec import ScenarioError, load_scenario, parse_scenario, scenario_files
+
+GOOD = '[parts]\nmix = ["seen"]\ncount = 5\n'
+
+
+def test_bundled_scenarios_are_valid():
+    names = set(scenario_files())
+    assert {"sparse", "dense", "deep-bin", "dropout", "unseen-parts"} <= names
+    for n in names:
+        load_scenario(n)
+    assert load_scenario("deep-bin").bin.depth_mm == 360
+    assert 0.7 <= load_scenario("dense").parts.fill_ratio <= 0.9
+    assert set(load_scenario("unseen-parts").expanded_mix()) == {"hex_cap", "pipe_clamp", "lever"}
+    assert not set(load_scenario("dense").expanded_mix()) & {"hex_cap", "pipe_clamp", "lever"}
+
+
+@pytest.mark.parametrize("text, words", [
+    (GOOD + "[bin]\ndepth_mm = 500\n", ["f.toml", "bin.depth_mm", "500", "80 to 360"]),
+    (GOOD + "[bin]\ndeep = 1\n", ["f.toml", "unknown key", "bin.deep", "depth_mm"]),
+    ("colour = 'red'\n" + GOOD, ["unknown key", "'colour'", "bin", "sensor"]),
+    ('[parts]\ncount = "many"\n', ["parts.count", "many", "integer"]),
+    ('[parts]\nmix = ["gear"]\ncount = 3\n', ["gear", "l_bracket", "seen"]),
+    ('[parts]\ncount = 3\nfill_ratio = 0.5\n', ["exactly one", "count", "fill_ratio"]),
+    (GOOD + "[sensor]\nglobal_dropout = 0.9\n", ["sensor.global_dropout", "0.9", "0 to 0.6"]),
+    (GOOD + "[sensor]\nclean = 1\n", ["sensor.clean", "true or false"]),
+    ("[bin\n", ["not valid TOML"]),
+])
+def test_malformed_scenarios_name_file_key_value_and_allowed(text, words):
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(text, "f.toml")
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_cli_reports_scenario_errors_with_exit_2_and_no_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(GOOD + "[camera]\ntilt_deg = 75\n")
+    r = subprocess.run([sys.executable, "-m", "scenarios.cli", "scenarios", "check", str(bad)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "camera.tilt_deg" in r.stderr and "0 to 60" in r.stderr
+    assert "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "scenarios.cli", "scene", str(tmp_path / "none.toml"), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2 and "dense" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_custom_mesh_in_scenario(tmp_path):
+    from cell.part_catalog import get_part
+
+    m = get_part("box_housing").mesh.copy()
+    m.apply_scale(1000)
+    m.export(tmp_path / "my_part.stl")
+    s = parse_scenario('[parts]\nmix = ["u_bracket"]\ncount = 2\ncustom_meshes = ["my_part.stl"]\n',
+                       str(tmp_path / "s.toml"))
+    assert s.expanded_mix() == ["my_part", "u_bracket"]
+    with pytest.raises(ScenarioError, match="custom_meshes"):
+        parse_scenario('[parts]\ncount = 2\ncustom_meshes = ["nothere.stl"]\n', str(tmp_path / "s.toml"))

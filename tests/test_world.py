@@ -1,0 +1,32 @@
+import numpy as np
+import pybullet
+import pytest
+
+from cell.world import PhysicsSettings, World
+
+
+def test_world_sets_physics_explicitly_and_disconnects():
+    w = World(PhysicsSettings(gravity_m_s2=9.81, time_step_s=1 / 240))
+    assert np.allclose(w.p.getPhysicsEngineParameters()["gravityAccelerationZ"], -9.81)
+    assert w.p.getPhysicsEngineParameters()["fixedTimeStep"] == pytest.approx(1 / 240)
+    with w:
+        pass
+    assert w.p is None
+
+
+def test_worlds_are_independent():
+    with World() as a, World() as b:
+        box = a.p.createMultiBody(1.0, a.p.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.05] * 3))
+        assert a.p.getNumBodies() == 1 and b.p.getNumBodies() == 0
+        assert box == 0
+
+
+def test_save_and_restore_state(world):
+    p = world.p
+    body = p.createMultiBody(1.0, p.createCollisionShape(p.GEOM_SPHERE, radius=0.02), basePosition=[0, 0, 1])
+    sid = world.save_state()
+    world.step(120)
+    fallen = p.getBasePositionAndOrientation(body)[0][2]
+    assert fallen < 0.9
+    world.restore_state(sid)
+    assert p.getBasePositionAndOrientation(body)[0][2] == pytest.approx(1.0)
