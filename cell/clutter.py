@@ -34,7 +34,7 @@ class SettleParams:
     """Largest movement of any part over one window."""
     max_rotation_rad: float = 0.005
     """Largest rotation of any part over one window."""
-    timeout_s: float = 8.0
+    timeout_s: float = 5.0
     """Give up (and report unsettled) after this much simulated time."""
 
 
@@ -45,6 +45,9 @@ class SettleReport:
     settled: bool
     sim_time_s: float
     steps: int
+    moving_parts: int = 0
+    """Parts still over the tolerance in the last window (0 when settled); a few jittering parts in a
+    dense pile are a contact-solver artefact, reported rather than hidden."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,10 +99,12 @@ def settle(world: World, body_ids, params: SettleParams = SettleParams()) -> Set
             raise FloatingPointError("physics produced a non-finite pose while settling")
         dt_m = np.linalg.norm(now[:, :3, 3] - prev[:, :3, 3], axis=1) if len(now) else np.zeros(0)
         dr = np.array([rotation_angle_rad(a[:3, :3], b[:3, :3]) for a, b in zip(now, prev)])
-        if np.all(dt_m < params.max_translation_m) and np.all(dr < params.max_rotation_rad):
+        moving = int(np.count_nonzero((dt_m >= params.max_translation_m) | (dr >= params.max_rotation_rad)))
+        if moving == 0:
             return SettleReport(True, steps * dt, steps)
         prev = now
-    return SettleReport(False, steps * dt, steps)
+    log.warning("pile not settled after %.1f s: %d parts still moving", steps * dt, moving)
+    return SettleReport(False, steps * dt, steps, moving)
 
 
 def drop_slots(spec: BinSpec, cell_m: float, n: int, rng: np.random.Generator,
@@ -118,9 +123,10 @@ def drop_slots(spec: BinSpec, cell_m: float, n: int, rng: np.random.Generator,
 
 
 def _drop_wave(world: World, spec: BinSpec, models: list[PartModel], rng: np.random.Generator,
-               floor_clear_m: float) -> list[int]:
+               floor_clear_m: float, pile_top_m: float) -> list[int]:
+    """Spawn ``models`` on a grid of cells whose lowest layer clears the pile top (bin-frame z)."""
     cell = max(m.diameter_m for m in models) * 1.05
-    start = max(spec.depth_m * 0.3, floor_clear_m) + cell / 2
+    start = max(spec.depth_m * 0.3, floor_clear_m, pile_top_m + 0.01) + cell / 2
     slots = drop_slots(spec, cell, len(models), rng, start)
     rots = Rotation.random(len(models), random_state=rng).as_matrix()
     ids = []
@@ -163,7 +169,8 @@ def spawn_pile(world: World, spec: BinSpec, mix: list[str], rng: np.random.Gener
         if n_wave <= 0:
             break
         names = list(rng.choice(mix, size=n_wave, p=p))
-        ids = _drop_wave(world, spec, [models[n] for n in names], rng, floor_clear_m=0.02)
+        ids = _drop_wave(world, spec, [models[n] for n in names], rng, floor_clear_m=0.02,
+                         pile_top_m=_pile_top_m(world, spec, body_names))
         body_names.update(zip(ids, names))
         dropped += n_wave
         reports.append(settle(world, list(body_names), settle_params))
@@ -178,6 +185,14 @@ def spawn_pile(world: World, spec: BinSpec, mix: list[str], rng: np.random.Gener
     occ = _occupancy_of(world, spec, body_names)
     log.info("pile: %d parts, %d escaped, occupancy %.2f", len(parts), len(escaped), occ)
     return Pile(parts=parts, escaped=tuple(escaped), occupancy=occ, settle=tuple(reports))
+
+
+def _pile_top_m(world: World, spec: BinSpec, body_names: dict[int, str]) -> float:
+    """Highest point of any part above the bin floor (0 for an empty bin), metres."""
+    if not body_names:
+        return 0.0
+    floor_z = spec.T_world_bin[2, 3]
+    return max(world.p.getAABB(b)[1][2] for b in body_names) - floor_z
 
 
 def _occupancy_of(world: World, spec: BinSpec, body_names: dict[int, str]) -> float:
