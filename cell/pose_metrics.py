@@ -4,9 +4,10 @@ Poses are (4, 4) or (B, 4, 4) ``T_cam_part`` transforms in metres; model points 
 model frame. Symmetries are (S, 4, 4) transforms with the identity first
 (:func:`cell.symmetry.symmetry_transforms`).
 
-- te = ||t_e - t_g||. The model origin is the centre of mass, which every symmetry fixes, so te is
-  the same against every symmetric equivalent of the ground truth.
-- re = min over S of arccos((tr(R_e (R_g R_S)^T) - 1) / 2): against the closest symmetric equivalent.
+- te = ||t_e - t_g'|| with g' the symmetric equivalent of the ground truth closest in rotation
+  (catalog models have their origin at the centre of mass, which every symmetry fixes: t_g' = t_g).
+- re = min over S of arccos((tr(R_e (R_g R_S)^T) - 1) / 2): against the closest symmetric equivalent,
+  exact for a continuous axis (see :func:`_closest_symmetry`).
 - ADD = mean_x ||T_e x - T_g x||.
 - ADD-S (Eq. 6) = mean_x min_x' ||T_g x - T_e x'||.
 - MSSD = min over S of max_x ||T_e x - T_g S x||.
@@ -27,19 +28,40 @@ def _moved(T: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.einsum("bij,mj->bmi", T[:, :3, :3], x) + T[:, None, :3, 3]
 
 
-def te(T_e, T_g) -> np.ndarray:
-    """(B,) translation error, metres."""
-    T_e, T_g = _batch(T_e), _batch(T_g)
-    return np.linalg.norm(T_e[:, :3, 3] - T_g[:, :3, 3], axis=1)
+def _closest_symmetry(T_e: np.ndarray, T_g: np.ndarray, syms: np.ndarray | None, axis: np.ndarray | None):
+    """(index of the discrete symmetry closest in rotation (B,), rotation error to it (B,), syms).
 
-
-def re(T_e, T_g, syms: np.ndarray | None = None) -> np.ndarray:
-    """(B,) rotation error against the closest symmetric equivalent, radians."""
-    T_e, T_g = _batch(T_e), _batch(T_g)
+    With a continuous ``axis`` the error is exact: the closest rotation among R_g R_axis(theta) D is
+    off by the angle between R_e D^T axis and R_g axis.
+    """
     syms = np.eye(4)[None] if syms is None else np.asarray(syms, float)
-    R_gs = np.einsum("bij,sjk->bsik", T_g[:, :3, :3], syms[:, :3, :3])  # (B, S, 3, 3)
-    tr = np.einsum("bij,bsij->bs", T_e[:, :3, :3], R_gs)  # trace(R_e R_gs^T)
-    return np.arccos(np.clip((tr.max(axis=1) - 1.0) / 2.0, -1.0, 1.0))
+    if axis is None:
+        R_gs = np.einsum("bij,sjk->bsik", T_g[:, :3, :3], syms[:, :3, :3])  # (B, S, 3, 3)
+        tr = np.einsum("bij,bsij->bs", T_e[:, :3, :3], R_gs)  # trace(R_e R_gs^T)
+        ang = np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
+    else:
+        a = np.asarray(axis, float) / np.linalg.norm(axis)
+        a_e = np.einsum("bij,sj->bsi", T_e[:, :3, :3], syms[:, :3, :3].transpose(0, 2, 1) @ a)  # R_e D^T a
+        a_g = np.einsum("bij,j->bi", T_g[:, :3, :3], a)[:, None]
+        ang = np.arccos(np.clip(np.sum(a_e * a_g, axis=-1), -1.0, 1.0))
+    return ang.argmin(axis=1), ang.min(axis=1), syms
+
+
+def te(T_e, T_g, syms: np.ndarray | None = None, axis: np.ndarray | None = None) -> np.ndarray:
+    """(B,) translation error against the rotationally closest symmetric equivalent, metres."""
+    T_e, T_g = _batch(T_e), _batch(T_g)
+    k, _, syms = _closest_symmetry(T_e, T_g, syms, axis)
+    t_g = T_g[:, :3, 3] + np.einsum("bij,bj->bi", T_g[:, :3, :3], syms[k, :3, 3])
+    return np.linalg.norm(T_e[:, :3, 3] - t_g, axis=1)
+
+
+def re(T_e, T_g, syms: np.ndarray | None = None, axis: np.ndarray | None = None) -> np.ndarray:
+    """(B,) rotation error against the closest symmetric equivalent, radians.
+
+    ``syms`` are the discrete symmetries (identity first); ``axis`` a continuous symmetry axis, if any.
+    """
+    T_e, T_g = _batch(T_e), _batch(T_g)
+    return _closest_symmetry(T_e, T_g, syms, axis)[1]
 
 
 def add(T_e, T_g, x: np.ndarray) -> np.ndarray:

@@ -14,17 +14,20 @@ import sys
 
 @contextlib.contextmanager
 def _quiet_stdout():
-    """Silence what PyBullet's C code prints on stdout (build time, argv) at import and connect."""
+    """Silence what PyBullet's C code prints (build time on stderr, argv on stdout) at import and connect."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = {fd: os.dup(fd) for fd in (1, 2)}
     try:
         with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
+            for fd in saved:
+                os.dup2(null.fileno(), fd)
         yield
     finally:
         ctypes.CDLL(None).fflush(None)  # C stdio buffers still hold the text: flush it into /dev/null
-        os.dup2(saved, 1)
-        os.close(saved)
+        for fd, copy in saved.items():
+            os.dup2(copy, fd)
+            os.close(copy)
 
 
 with _quiet_stdout():

@@ -101,9 +101,25 @@ class Camera:
 
 def pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
     """(H, W, 3) camera-frame directions with z = 1 for every pixel."""
-    K = intrinsics.K
-    v, u = np.mgrid[0:intrinsics.height_px, 0:intrinsics.width_px].astype(np.float64)
+    return rays_from_K(intrinsics.K, intrinsics.height_px, intrinsics.width_px)
+
+
+def rays_from_K(K: np.ndarray, height_px: int, width_px: int) -> np.ndarray:
+    """(H, W, 3) camera-frame directions with z = 1 for every pixel of a (3, 3) camera matrix."""
+    v, u = np.mgrid[0:height_px, 0:width_px].astype(np.float64)
     return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+
+
+def backproject_K(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None):
+    """Camera-frame points (N, 3) of pixels with depth > 0 (inside ``mask``), and their (N, 2) (row, col)."""
+    valid = depth_m > 0
+    if mask is not None:
+        valid &= mask
+    rows, cols = np.nonzero(valid)
+    z = depth_m[rows, cols].astype(np.float64)
+    x = (cols - K[0, 2]) / K[0, 0] * z
+    y = (rows - K[1, 2]) / K[1, 1] * z
+    return np.column_stack([x, y, z]), np.column_stack([rows, cols])
 
 
 def backproject(depth_m: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | None = None):
@@ -111,9 +127,4 @@ def backproject(depth_m: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray | 
 
     Pixels with depth 0 (no return) are skipped, as are pixels outside ``mask`` when given.
     """
-    valid = depth_m > 0
-    if mask is not None:
-        valid &= mask
-    rows, cols = np.nonzero(valid)
-    rays = pixel_rays(intrinsics)[rows, cols]
-    return rays * depth_m[rows, cols, None], np.column_stack([rows, cols])
+    return backproject_K(depth_m, intrinsics.K, mask)

@@ -18,6 +18,7 @@ Object ids are the 1-based index of the category in the catalog, stable across d
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -110,7 +111,8 @@ def write_scene(scene: Scene, out: Path, scene_id: int, clean: bool) -> Path:
     b = scene.bin
     meta = {"scenario": scene.scenario.name, "scenario_file": scene.scenario.source, "seed": scene.seed,
             "clean": clean, "occupancy": scene.pile.occupancy, "escaped": list(scene.pile.escaped),
-            "zones": zones,
+            "zones": zones, "detector": dataclasses.asdict(scene.scenario.detector),
+            "sensor": dataclasses.asdict(scene.scenario.sensor),
             "bin": {"inner_length_mm": b.inner_length_m * 1000, "inner_width_mm": b.inner_width_m * 1000,
                     "depth_mm": b.depth_m * 1000, "center_world_mm": [c * 1000 for c in b.center_world_m]}}
     for name, obj in (("scene_gt.json", {"0": gts}), ("scene_gt_info.json", {"0": infos}),

@@ -83,6 +83,48 @@ def cmd_export_bop(args) -> int:
     return 0
 
 
+def _print_summary(summary: dict, as_json: bool) -> None:
+    from scenarios.pose_errors import format_summary
+
+    print(json.dumps(summary, indent=1) if as_json else format_summary(summary))
+
+
+def _score(dataset: Path, estimates) -> dict:
+    from perception.object_model import load_bop_models
+    from scenarios.pose_errors import load_ground_truth, score_estimates, summarize
+
+    gt, occ = load_ground_truth(dataset)
+    scored, unmatched = score_estimates(estimates, gt, occ, load_bop_models(dataset))
+    return summarize(scored, unmatched)
+
+
+def cmd_propose(args) -> int:
+    from scenarios.bop_read import scene_dirs
+    from scenarios.propose import propose_dataset
+
+    dataset = Path(args.dataset)
+    progress = _progress(len(scene_dirs(dataset)), "scenes")
+    out, estimates = propose_dataset(dataset, args.source, seed=args.seed, progress=progress)
+    progress.close()
+    summary = _score(dataset, estimates)
+    summary["file"] = str(out)
+    _print_summary(summary, args.json)
+    if not args.json:
+        print(f"wrote {out}")
+    return 0
+
+
+def cmd_errors(args) -> int:
+    from perception.object_model import load_bop_models
+    from scenarios.bop_results import read_results
+
+    dataset = Path(args.dataset)
+    models = load_bop_models(dataset)
+    estimates = read_results(Path(args.csv), models.keys())
+    _print_summary(_score(dataset, estimates), args.json)
+    return 0
+
+
 def cmd_bench(args) -> int:
     from scenarios.bench import bench_scene
 
@@ -131,6 +173,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clean", action="store_true", help="store noise-free depth and RGB")
     p.set_defaults(func=cmd_export_bop)
 
+    p = sub.add_parser("propose", help="coarse pose proposals for a BOP dataset; writes DATASET/proposals/SOURCE.csv")
+    p.add_argument("dataset")
+    p.add_argument("--source", default="detector", help="detector, template or perturbed")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_propose)
+
+    p = sub.add_parser("errors", help="pose-error summary of a BOP results CSV against a dataset")
+    p.add_argument("dataset")
+    p.add_argument("csv")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_errors)
+
     p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
     p.add_argument("what", choices=["scene"])
     p.add_argument("--scenario", default="dense")
@@ -151,9 +206,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except Exception as e:  # user-facing errors from the library layers
         from cell.part_catalog import UnknownPart
+        from perception.proposals import UnknownSource
+        from scenarios.bop_read import DatasetError
+        from scenarios.bop_results import ResultsError
         from scenarios.spec import ScenarioError
 
-        if isinstance(e, (ScenarioError, UnknownPart, FileNotFoundError)):
+        if isinstance(e, (ScenarioError, UnknownPart, UnknownSource, DatasetError, ResultsError, FileNotFoundError)):
             print(f"binpick: error: {e}", file=sys.stderr)
             return 2
         raise

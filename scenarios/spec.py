@@ -74,6 +74,18 @@ class SensorSection:
 
 
 @dataclasses.dataclass(frozen=True)
+class DetectorSection:
+    erosion_px: int = _f(2, "largest boundary erosion of a detected mask", 0, 20)
+    leak_prob: float = _f(0.25, "chance a mask leaks into a touching neighbour or the bin", 0, 1)
+    leak_px: int = _f(7, "reach of a leak beyond the mask boundary", 1, 60)
+    merge_prob: float = _f(0.05, "chance an instance is merged with a touching neighbour", 0, 1)
+    miss_prob: float = _f(0.05, "chance a visible instance is missed", 0, 1)
+    min_visib_fract: float = _f(0.15, "instances less visible than this are never detected", 0, 1)
+    min_points: int = _f(60, "segments with fewer depth points give no proposal", 3, 100000)
+    max_candidates: int = _f(64, "most proposals per image", 1, 1024)
+
+
+@dataclasses.dataclass(frozen=True)
 class Scenario:
     name: str = _f("unnamed", "scenario name")
     description: str = _f("", "one line shown by 'binpick scenarios'")
@@ -81,6 +93,8 @@ class Scenario:
     parts: PartsSection = dataclasses.field(default_factory=PartsSection, metadata={"doc": "part mix"})
     camera: CameraSection = dataclasses.field(default_factory=CameraSection, metadata={"doc": "camera"})
     sensor: SensorSection = dataclasses.field(default_factory=SensorSection, metadata={"doc": "sensor model"})
+    detector: DetectorSection = dataclasses.field(default_factory=DetectorSection,
+                                                  metadata={"doc": "how the detector's segmentation fails"})
     source: str = _f("<defaults>", "file the scenario came from")
 
     def custom_mesh_paths(self) -> list[Path]:

@@ -1,0 +1,87 @@
+"""The built-in proposal sources: ``detector``, ``template`` and ``perturbed``.
+
+``detector`` and ``template`` estimate poses from the observed depth inside degraded segments
+(:mod:`perception.mask_degrade`); ``perturbed`` draws calibrated errors around the ground truth, for
+training and controlled sweeps. Each returns at most ``params.max_candidates`` proposals, best
+score first.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from perception.camera import backproject_K
+from perception.mask_degrade import degrade_masks
+from perception.object_model import ObjectModel
+from perception.proposals import DetectorParams, Frame, Proposal, register_source
+from perception.registration import register
+from perception.template_match import TEMPLATE_GRID, match_template
+
+
+def _fit_score(residual_m: float, n_points: int) -> float:
+    """Confidence in [0, 1] from the fit residual and the support of the segment."""
+    return float(np.exp(-residual_m / 0.002) * min(1.0, n_points / 300.0))
+
+
+def _from_segments(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
+                   rng: np.random.Generator, estimate) -> list[Proposal]:
+    out = []
+    for seg in degrade_masks(frame.gt, frame.depth_m, params, rng):
+        t0 = time.perf_counter()
+        pts, _ = backproject_K(frame.depth_m, frame.K, seg.mask)
+        if len(pts) < params.min_points:
+            continue
+        obj = frame.gt[seg.gt_index].obj_id
+        T, residual = estimate(pts, models[obj], rng, frame)
+        out.append(Proposal(obj, T, _fit_score(residual, len(pts)), seg.gt_index, seg.mask, seg.leaked,
+                            time.perf_counter() - t0))
+    out.sort(key=lambda p: -p.score)
+    return out[: params.max_candidates]
+
+
+@register_source("detector")
+def detector(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
+             rng: np.random.Generator) -> list[Proposal]:
+    """Degraded instance masks, each registered to its part model (principal axes + ICP)."""
+    return _from_segments(frame, models, params, rng, lambda pts, m, r, f: register(pts, m, r, f.depth_m, f.K))
+
+
+@register_source("template")
+def template(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
+             rng: np.random.Generator) -> list[Proposal]:
+    """Degraded instance masks, each matched against 720 model views at grid orientations."""
+    return _from_segments(frame, models, params, rng, lambda pts, m, r, f: match_template(pts, m, TEMPLATE_GRID, r))
+
+
+@dataclasses.dataclass(frozen=True)
+class PerturbParams:
+    """Heavy-tailed, anisotropic errors (Student-t, 3 degrees of freedom)."""
+
+    lateral_sigma_m: float = 0.004
+    """Scale of the error across the viewing ray (camera x, y)."""
+    axial_sigma_m: float = 0.006
+    """Scale of the error along the viewing ray (camera z): depth is the least certain."""
+    rotation_sigma_rad: float = np.radians(4.0)
+    """Scale of the rotation error angle, about a random axis through the part."""
+    dof: float = 3.0
+
+
+@register_source("perturbed")
+def perturbed(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams, rng: np.random.Generator,
+              perturb: PerturbParams = PerturbParams()) -> list[Proposal]:
+    """Ground truth of every sufficiently visible instance plus a calibrated error."""
+    out = []
+    for k, g in enumerate(frame.gt):
+        if g.visib_fract < params.min_visib_fract:
+            continue
+        dt = rng.standard_t(perturb.dof, 3) * [perturb.lateral_sigma_m, perturb.lateral_sigma_m, perturb.axial_sigma_m]
+        axis = rng.normal(size=3)
+        angle = abs(rng.standard_t(perturb.dof)) * perturb.rotation_sigma_rad
+        T = g.T_cam_part.copy()
+        T[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
+        T[:3, 3] += dt
+        out.append(Proposal(g.obj_id, T, float(rng.uniform(0.5, 1.0)), k))
+    return out[: params.max_candidates]

@@ -1,0 +1,121 @@
+"""Scoring pose estimates against a BOP dataset's ground truth, and the summary tables.
+
+Matching rule: each estimate is compared with the ground-truth instance of the same object in the
+same image whose translation is nearest (BOP results carry no instance index). An estimate for an
+object absent from its image is counted as unmatched.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from cell import pose_metrics as pm
+from perception.object_model import ObjectModel
+from perception.proposals import REPROPOSAL_RE_RAD, REPROPOSAL_TE_M
+from scenarios.bop_read import scene_dirs, scene_meta, _json
+
+OCCUPANCY_BINS = (0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 1.01)
+
+
+@dataclasses.dataclass(frozen=True)
+class ScoredEstimate:
+    scene_id: int
+    im_id: int
+    obj_id: int
+    family: str
+    gt_index: int
+    te_m: float
+    re_rad: float
+    add_m: float
+    adds_m: float
+    mssd_m: float
+    occupancy: float
+    reproposal: bool
+
+
+def load_ground_truth(dataset: Path) -> tuple[dict, dict]:
+    """({(scene_id, im_id): [(obj_id, T_cam_part)]}, {scene_id: occupancy or nan}) from scene_gt.json files."""
+    gt, occ = {}, {}
+    for d in scene_dirs(dataset):
+        sid = int(d.name)
+        for im_key, insts in _json(d / "scene_gt.json").items():
+            rows = []
+            for g in insts:
+                T = np.eye(4)
+                T[:3, :3] = np.array(g["cam_R_m2c"], float).reshape(3, 3)
+                T[:3, 3] = np.array(g["cam_t_m2c"], float) * 1e-3
+                rows.append((int(g["obj_id"]), T))
+            gt[(sid, int(im_key))] = rows
+        occ[sid] = float(scene_meta(d).get("occupancy", np.nan))
+    return gt, occ
+
+
+def score_estimates(estimates, gt: dict, occupancy: dict, models: dict[int, ObjectModel]) -> tuple[list[ScoredEstimate], int]:
+    """(scored estimates, number unmatched)."""
+    scored, unmatched = [], 0
+    for e in estimates:
+        cands = [(k, T) for k, (obj, T) in enumerate(gt.get((e.scene_id, e.im_id), [])) if obj == e.obj_id]
+        if not cands:
+            unmatched += 1
+            continue
+        k, T_g = min(cands, key=lambda c: np.linalg.norm(c[1][:3, 3] - e.T_cam_part[:3, 3]))
+        m = models[e.obj_id]
+        t_err = float(pm.te(e.T_cam_part, T_g, m.discrete, m.axis)[0])
+        r_err = float(pm.re(e.T_cam_part, T_g, m.discrete, m.axis)[0])
+        scored.append(ScoredEstimate(
+            e.scene_id, e.im_id, e.obj_id, m.family, k, t_err, r_err,
+            float(pm.add(e.T_cam_part, T_g, m.points_m)[0]), float(pm.adds(e.T_cam_part, T_g, m.points_m)[0]),
+            float(pm.mssd(e.T_cam_part, T_g, m.points_m[::4], m.symmetries)[0]),
+            occupancy.get(e.scene_id, np.nan), bool(t_err > REPROPOSAL_TE_M or r_err > REPROPOSAL_RE_RAD)))
+    return scored, unmatched
+
+
+def _stats(rows: list[ScoredEstimate]) -> dict:
+    if not rows:
+        return {"count": 0}
+    te = np.array([r.te_m for r in rows]) * 1000
+    re = np.degrees([r.re_rad for r in rows])
+    ad = np.array([r.adds_m for r in rows]) * 1000
+    q = lambda a: {"median": float(np.median(a)), "p90": float(np.percentile(a, 90))}  # noqa: E731
+    return {"count": len(rows), "reproposal_share": float(np.mean([r.reproposal for r in rows])),
+            "te_mm": q(te), "re_deg": q(re), "adds_mm": q(ad)}
+
+
+def summarize(scored: list[ScoredEstimate], unmatched: int = 0) -> dict:
+    """Counts, re-proposal share, median and 90th percentile of te (mm), re (deg), ADD-S (mm):
+    over all estimates, over refinement cases only, per family and per occupancy band."""
+    out = {"count": len(scored) + unmatched, "matched": len(scored), "unmatched": unmatched,
+           "overall": _stats(scored), "refinement_cases": _stats([r for r in scored if not r.reproposal]),
+           "by_family": {f: _stats([r for r in scored if r.family == f]) for f in sorted({r.family for r in scored})}}
+    bands = {}
+    for lo, hi in zip(OCCUPANCY_BINS[:-1], OCCUPANCY_BINS[1:]):
+        rows = [r for r in scored if lo <= r.occupancy < hi]
+        if rows:
+            bands[f"{lo:.1f}-{min(hi, 1.0):.1f}"] = _stats(rows)
+    out["by_occupancy"] = bands
+    return out
+
+
+def format_summary(summary: dict) -> str:
+    """Human-readable table of a summary."""
+    lines = [f"{summary['count']} estimates, {summary['matched']} matched, {summary['unmatched']} unmatched"]
+    header = f"{'group':22s} {'n':>5s} {'reprop':>7s} {'te med':>7s} {'te p90':>7s} {'re med':>7s} {'re p90':>7s} {'ADD-S med':>9s} {'p90':>7s}"
+    lines.append(header)
+
+    def row(name, s):
+        if not s.get("count"):
+            return f"{name:22s} {0:5d}"
+        return (f"{name:22s} {s['count']:5d} {s['reproposal_share'] * 100:6.1f}% {s['te_mm']['median']:7.2f} "
+                f"{s['te_mm']['p90']:7.2f} {s['re_deg']['median']:7.2f} {s['re_deg']['p90']:7.2f} "
+                f"{s['adds_mm']['median']:9.2f} {s['adds_mm']['p90']:7.2f}")
+
+    lines.append(row("overall", summary["overall"]))
+    lines.append(row("refinement cases", summary["refinement_cases"]))
+    for f, s in summary["by_family"].items():
+        lines.append(row(f"family {f}", s))
+    for b, s in summary["by_occupancy"].items():
+        lines.append(row(f"occupancy {b}", s))
+    lines.append("(te and ADD-S in mm, re in degrees; re-proposal: te > 20 mm or re > 12 deg)")
+    return "\n".join(lines)

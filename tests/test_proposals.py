@@ -1,0 +1,148 @@
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from perception.mask_degrade import degrade_masks, instance_map
+from perception.proposals import DetectorParams, UnknownSource, get_source
+from scenarios.bop_export import write_models, write_scene
+from scenarios.bop_read import load_frames, scene_dirs
+from scenarios.propose import propose_dataset
+from scenarios.scene import build_scene
+from scenarios.spec import parse_scenario
+
+SCENARIO = """
+name = "proposal-test"
+[bin]
+inner_length_mm = 260
+inner_width_mm = 200
+depth_mm = 150
+[parts]
+mix = ["seen"]
+count = 14
+[camera]
+distance_mm = 560
+tilt_deg = 20
+"""
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds")
+    s = parse_scenario(SCENARIO, "proposal-test.toml")
+    write_models(out)
+    for k in range(2):
+        with build_scene(s, 100 + k) as scene:
+            write_scene(scene, out, k, clean=False)
+    return out
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "scenarios.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def test_proposals_are_deterministic_per_seed(dataset):
+    _, a = propose_dataset(dataset, "detector", seed=3)
+    _, b = propose_dataset(dataset, "detector", seed=3)
+    _, c = propose_dataset(dataset, "detector", seed=4)
+    assert len(a) > 10
+    assert [e.obj_id for e in a] == [e.obj_id for e in b]
+    assert all(np.array_equal(x.T_cam_part, y.T_cam_part) for x, y in zip(a, b))
+    assert [e.obj_id for e in a] != [e.obj_id for e in c] or not all(
+        np.allclose(x.T_cam_part, y.T_cam_part) for x, y in zip(a, c))
+
+
+def test_leaked_mask_contains_points_of_another_part(dataset):
+    frame = load_frames(scene_dirs(dataset)[0])[0]
+    inst = instance_map(frame.gt, frame.depth_m.shape)
+    segs = degrade_masks(frame.gt, frame.depth_m, DetectorParams(leak_prob=1.0, merge_prob=0.0),
+                         np.random.default_rng(0))
+    leaked = [s for s in segs if s.leaked]
+    assert leaked
+    foreign = [s for s in leaked if np.any((inst[s.mask] != s.gt_index) & (inst[s.mask] >= 0))]
+    assert foreign, "no leaked segment took pixels of a neighbouring part"
+    clean = degrade_masks(frame.gt, frame.depth_m, DetectorParams(leak_prob=0.0, merge_prob=0.0, erosion_px=0),
+                          np.random.default_rng(0))
+    assert all(np.all(inst[s.mask] == s.gt_index) for s in clean)
+
+
+def test_unknown_source_lists_available():
+    with pytest.raises(UnknownSource, match="detector"):
+        get_source("oracle-magic")
+
+
+def test_all_sources_write_bop_csv_and_summary(dataset):
+    for source in ("detector", "template", "perturbed"):
+        r = cli("propose", dataset, "--source", source, "--json")
+        assert r.returncode == 0, r.stderr
+        summary = json.loads(r.stdout)
+        assert summary["matched"] > 10 and 0 <= summary["overall"]["reproposal_share"] <= 1
+        assert (dataset / "proposals" / f"{source}.csv").exists()
+        assert "te_mm" in summary["refinement_cases"] and summary["by_family"]
+
+
+def _independent_errors(dataset, csv_path):
+    """te (mm), re (deg), ADD-S (mm) per CSV row, from scene_gt.json, models/*.ply and the formulas."""
+    info = json.loads((dataset / "models" / "models_info.json").read_text())
+    gts = {int(d.name): json.loads((d / "scene_gt.json").read_text()) for d in (dataset / "test").iterdir()}
+    rows = list(csv.DictReader(open(csv_path)))
+    out = []
+    for row in rows:
+        obj = int(row["obj_id"])
+        R_e = np.array(row["R"].split(), float).reshape(3, 3)
+        t_e = np.array(row["t"].split(), float)
+        insts = [g for g in gts[int(row["scene_id"])][row["im_id"]] if g["obj_id"] == obj]
+        g = min(insts, key=lambda g: np.linalg.norm(np.array(g["cam_t_m2c"]) - t_e))
+        R_g, t_g = np.array(g["cam_R_m2c"]).reshape(3, 3), np.array(g["cam_t_m2c"])
+        # every symmetry of the model, continuous axes sampled every 0.1 degree
+        discrete = [np.eye(4)] + [np.array(S).reshape(4, 4) for S in info[str(obj)]["symmetries_discrete"]]
+        rots = [np.eye(3)]
+        for c in info[str(obj)]["symmetries_continuous"]:
+            a = np.array(c["axis"], float)
+            K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+            rots = [np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K for th in np.radians(np.arange(0, 360, 0.1))]
+        re = min(np.degrees(np.arccos(np.clip((np.trace(R_e @ (R_g @ Rc @ D[:3, :3]).T) - 1) / 2, -1, 1)))
+                 for D in discrete for Rc in rots)
+        te = np.linalg.norm(t_e - t_g)
+        mesh = trimesh.load(dataset / "models" / f"obj_{obj:06d}.ply")
+        x = mesh.sample(3000, seed=1) if hasattr(mesh, "sample") else None
+        a_g, a_e = x @ R_g.T + t_g, x @ R_e.T + t_e
+        d = np.sqrt(((a_g[:, None] - a_e[None]) ** 2).sum(-1)).min(axis=1)
+        out.append((te, re, d.mean()))
+    return np.array(out)
+
+
+def test_errors_command_agrees_with_independent_computation(dataset):
+    propose_dataset(dataset, "perturbed", seed=0)
+    csv_path = dataset / "proposals" / "perturbed.csv"
+    r = cli("errors", dataset, csv_path, "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)["overall"]
+    ref = _independent_errors(dataset, csv_path)
+    assert s["count"] == len(ref)
+    assert s["te_mm"]["median"] == pytest.approx(np.median(ref[:, 0]), abs=1e-3)
+    assert s["te_mm"]["p90"] == pytest.approx(np.percentile(ref[:, 0], 90), abs=1e-3)
+    assert s["re_deg"]["median"] == pytest.approx(np.median(ref[:, 1]), abs=0.01)
+    assert s["adds_mm"]["median"] == pytest.approx(np.median(ref[:, 2]), rel=0.05, abs=0.1)
+    reprop = np.mean((ref[:, 0] > 20) | (ref[:, 1] > 12))
+    assert s["reproposal_share"] == pytest.approx(reprop)
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda lines: [lines[0].replace(",time", "")] + [l.rsplit(",", 1)[0] for l in lines[1:]], ["header", "time"]),
+    (lambda lines: lines[:1] + [",".join(["0", "0", "99"] + lines[1].split(",")[3:])], [":2", "unknown obj_id 99"]),
+    (lambda lines: lines[:2] + [lines[2].replace(lines[2].split(",")[4], "1 0 0 0 2 0 0 0 1")], [":3", "not a rotation"]),
+])
+def test_malformed_csv_is_rejected_naming_the_line(dataset, tmp_path, edit, words):
+    propose_dataset(dataset, "perturbed", seed=0)
+    lines = (dataset / "proposals" / "perturbed.csv").read_text().splitlines()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(edit(lines)) + "\n")
+    r = cli("errors", dataset, bad)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    for w in words:
+        assert w in r.stderr
