@@ -13,6 +13,21 @@ from cell.se3 import make_T
 AXES = {"x": np.array([1.0, 0.0, 0.0]), "y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
 
 
+def axis_permutation_rotations() -> np.ndarray:
+    """(24, 3, 3) the proper rotations that permute and flip the coordinate axes."""
+    from itertools import permutations, product
+
+    out = []
+    for perm in permutations(range(3)):
+        for signs in product([1, -1], repeat=3):
+            R = np.zeros((3, 3))
+            for i, j in enumerate(perm):
+                R[i, j] = signs[i]
+            if np.linalg.det(R) > 0:
+                out.append(R)
+    return np.array(out)
+
+
 def rotation_T(axis: str | np.ndarray, angle_rad: float) -> np.ndarray:
     """(4, 4) rotation about an axis ('x', 'y', 'z' or a (3,) vector) through the origin."""
     a = AXES[axis] if isinstance(axis, str) else np.asarray(axis, float) / np.linalg.norm(axis)

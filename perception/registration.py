@@ -1,34 +1,22 @@
 """Pose of a part from its observed segment: principal axes, a multi-hypothesis search, trimmed ICP.
 
 The segment's principal axes are matched to the model's under all 24 axis permutations (a partial
-view makes PCA ambiguous) and the best orientations of a template match are added; each hypothesis is refined by a few trimmed point-to-plane ICP steps
-against the model points that face the camera, and the best-scoring pose wins. Leaked points,
-partial views, noise and the few iterations make its errors those of a real coarse estimator.
+view makes PCA ambiguous) and the best orientations of a template match are added; each hypothesis
+is refined by a few trimmed point-to-plane ICP steps against the model points that face the camera,
+and the best-scoring pose wins. Leaked points, partial views, noise and the few iterations make its
+errors those of a real coarse estimator.
 """
 from __future__ import annotations
 
 import dataclasses
-from itertools import permutations, product
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cell.symmetry import axis_permutation_rotations
 from perception.object_model import ObjectModel
 
-
-def _axis_rotations() -> np.ndarray:
-    out = []
-    for perm in permutations(range(3)):
-        for signs in product([1, -1], repeat=3):
-            R = np.zeros((3, 3))
-            for i, j in enumerate(perm):
-                R[i, j] = signs[i]
-            if np.linalg.det(R) > 0:
-                out.append(R)
-    return np.array(out)
-
-
-AXIS_ROTATIONS = _axis_rotations()
+AXIS_ROTATIONS = axis_permutation_rotations()
 SCORE_CAP_M = 0.005
 """Per-point distance cap in the hypothesis score (robust to leaked points)."""
 FREE_SPACE_PENALTY_M = 0.01
@@ -39,6 +27,8 @@ FREE_SPACE_PENALTY_M = 0.01
 class RegistrationParams:
     max_points: int = 300
     """Segment points used (random subsample)."""
+    model_points: int = 1500
+    """Model surface points used (a sparser model gives a coarser, faster estimator)."""
     template_hypotheses: int = 8
     """Extra hypotheses: the best orientations of a 720-view template match, beside the 24 principal-axis ones."""
     coarse_iterations: int = 3
@@ -58,16 +48,6 @@ def principal_frame(points: np.ndarray) -> np.ndarray:
     if np.linalg.det(E) < 0:
         E[:, 2] *= -1
     return E
-
-
-def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R, t) minimising sum ||R src + t - dst||^2 over (N, 3) pairs."""
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    H = (src - cs).T @ (dst - cd)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    return R, cd - R @ cs
 
 
 def _visible(model: ObjectModel, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -144,6 +124,9 @@ def register(segment_cam: np.ndarray, model: ObjectModel, rng: np.random.Generat
 
     With the frame's depth and K, hypotheses that the sensor saw through are penalised.
     """
+    if len(model.points_m) > params.model_points:
+        keep = np.linspace(0, len(model.points_m) - 1, params.model_points).astype(int)
+        model = dataclasses.replace(model, points_m=model.points_m[keep], normals=model.normals[keep])
     seg = segment_cam
     if len(seg) > params.max_points:
         seg = seg[rng.choice(len(seg), params.max_points, replace=False)]

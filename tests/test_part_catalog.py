@@ -1,24 +1,17 @@
-from itertools import permutations, product
-
 import numpy as np
 import pytest
 
 from cell.part_catalog import FAMILIES, HELD_OUT, PART_NAMES, UnknownPart, get_part
-from cell.symmetry import surface_deviation_m, symmetry_transforms
+from cell.symmetry import axis_permutation_rotations, surface_deviation_m, symmetry_transforms
 
 
 def axis_aligned_rotations():
-    """The 24 proper rotations that permute and flip the model axes."""
+    """The 24 proper rotations that permute and flip the model axes, as 4x4."""
     out = []
-    for perm in permutations(range(3)):
-        for signs in product([1, -1], repeat=3):
-            R = np.zeros((3, 3))
-            for i, j in enumerate(perm):
-                R[i, j] = signs[i]
-            if np.linalg.det(R) > 0:
-                T = np.eye(4)
-                T[:3, :3] = R
-                out.append(T)
+    for R in axis_permutation_rotations():
+        T = np.eye(4)
+        T[:3, :3] = R
+        out.append(T)
     return out
 
 
