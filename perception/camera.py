@@ -110,6 +110,28 @@ def rays_from_K(K: np.ndarray, height_px: int, width_px: int) -> np.ndarray:
     return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
 
 
+def depth_normals(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(H, W, 3) unit surface normals from an organised depth map (central differences), camera frame.
+
+    Oriented towards the camera; zero where a neighbour has no return or the surface is degenerate.
+    """
+    pts = rays_from_K(K, *depth_m.shape) * depth_m[..., None]
+    dx = np.zeros_like(pts)
+    dy = np.zeros_like(pts)
+    dx[:, 1:-1] = pts[:, 2:] - pts[:, :-2]
+    dy[1:-1] = pts[2:] - pts[:-2]
+    n = np.cross(dx, dy)
+    valid = depth_m > 0
+    ok = valid.copy()
+    ok[:, 1:-1] &= valid[:, 2:] & valid[:, :-2]
+    ok[1:-1] &= valid[2:] & valid[:-2]
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.where(ok[..., None] & (norm > 1e-12), n / np.maximum(norm, 1e-12), 0.0)
+    flip = np.sum(n * pts, axis=-1) > 0
+    n[flip] *= -1
+    return n
+
+
 def backproject_K(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None):
     """Camera-frame points (N, 3) of pixels with depth > 0 (inside ``mask``), and their (N, 2) (row, col)."""
     valid = depth_m > 0

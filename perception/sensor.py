@@ -20,7 +20,7 @@ import warnings
 import cv2
 import numpy as np
 
-from perception.camera import Intrinsics, pixel_rays
+from perception.camera import Intrinsics, depth_normals, pixel_rays
 
 MATERIAL_CODES = {"matte": 0, "dark": 1, "specular": 2}
 MATERIAL_CONFIDENCE = np.array([1.0, 0.85, 0.6])
@@ -82,17 +82,11 @@ def axial_sigma_m(z_m: np.ndarray, incidence_rad: np.ndarray, params: SensorPara
 
 def incidence_angle_rad(depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
     """(H, W) angle between the viewing ray and the surface normal estimated from depth, radians."""
-    pts = pixel_rays(intrinsics) * depth_m[..., None]
-    dx = np.zeros_like(pts)
-    dy = np.zeros_like(pts)
-    dx[:, 1:-1] = pts[:, 2:] - pts[:, :-2]
-    dy[1:-1] = pts[2:] - pts[:-2]
-    n = np.cross(dx, dy)
-    norm = np.linalg.norm(n, axis=-1)
-    ray = pts / np.maximum(np.linalg.norm(pts, axis=-1, keepdims=True), 1e-9)
-    cos = np.abs(np.sum(n * ray, axis=-1)) / np.maximum(norm, 1e-12)
+    n = depth_normals(depth_m, intrinsics.K)
+    rays = pixel_rays(intrinsics)
+    cos = np.abs(np.sum(n * rays, axis=-1)) / np.linalg.norm(rays, axis=-1)
     out = np.arccos(np.clip(cos, 0.0, 1.0))
-    out[norm < 1e-12] = 0.0
+    out[np.all(n == 0, axis=-1)] = 0.0
     return out
 
 

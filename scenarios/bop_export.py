@@ -7,6 +7,7 @@ Layout written under the dataset directory::
     models/models_info.json            diameter, extents, symmetries (BOP fields, mm)
     test/SSSSSS/rgb/000000.png         one image per scene
     test/SSSSSS/depth/000000.png       uint16, depth_mm = value * depth_scale
+    test/SSSSSS/confidence/000000.png  uint8, the sensor's per-pixel confidence x 255 (binpick extra)
     test/SSSSSS/mask/000000_KKKKKK.png     unoccluded silhouette of GT instance K
     test/SSSSSS/mask_visib/000000_KKKKKK.png visible mask of GT instance K
     test/SSSSSS/scene_gt.json          cam_R_m2c, cam_t_m2c (mm), obj_id
@@ -84,13 +85,15 @@ def _bbox(mask: np.ndarray) -> list[int]:
 def write_scene(scene: Scene, out: Path, scene_id: int, clean: bool) -> Path:
     """Write one scene as ``out/test/{scene_id:06d}``; with ``clean`` the noise-free render is stored."""
     d = out / "test" / f"{scene_id:06d}"
-    for sub in ("rgb", "depth", "mask", "mask_visib"):
+    for sub in ("rgb", "depth", "confidence", "mask", "mask_visib"):
         (d / sub).mkdir(parents=True, exist_ok=True)
     rgb = scene.clean.rgb if clean else scene.observation.rgb
     depth = scene.clean.depth_m if clean else scene.observation.depth_m
     cv2.imwrite(str(d / "rgb" / "000000.png"), rgb[..., ::-1])
     depth_u16 = np.clip(np.round(depth * 1000.0 / DEPTH_SCALE_MM), 0, 65535).astype(np.uint16)
     cv2.imwrite(str(d / "depth" / "000000.png"), depth_u16)
+    conf = np.ones_like(depth, np.float32) * (depth > 0) if clean else scene.observation.confidence
+    cv2.imwrite(str(d / "confidence" / "000000.png"), np.round(conf * 255).astype(np.uint8))
     intr = scene.camera.intrinsics
     T_cam_world = inv_T(scene.camera.T_world_cam)
     gts, infos, zones = [], [], []

@@ -1,0 +1,71 @@
+"""Refiner checkpoints: weights with their config, training provenance and a content hash.
+
+A checkpoint is a torch file holding {"format", "config", "provenance", "state_dict", "sha256"}; the
+hash covers the weights and config, so a truncated, edited or mismatched file is reported clearly.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+from pathlib import Path
+
+import torch
+
+from refiner.networks import NetConfig, RefinerNet
+
+FORMAT = "binpick-refiner-1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used; names the file and the problem."""
+
+
+def _digest(state_dict: dict, config: dict) -> str:
+    h = hashlib.sha256(repr(sorted(config.items())).encode())
+    for k in sorted(state_dict):
+        h.update(k.encode())
+        h.update(state_dict[k].detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def save_checkpoint(path: Path, net: RefinerNet, provenance: dict) -> str:
+    """Write ``net`` atomically; returns its content hash."""
+    cfg = dataclasses.asdict(net.cfg)
+    sd = {k: v.detach().cpu() for k, v in net.state_dict().items()}
+    digest = _digest(sd, cfg)
+    buf = io.BytesIO()
+    torch.save({"format": FORMAT, "config": cfg, "provenance": provenance, "state_dict": sd, "sha256": digest}, buf)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(buf.getvalue())
+    tmp.replace(path)
+    return digest
+
+
+def load_checkpoint(path: Path) -> tuple[RefinerNet, dict]:
+    """(network in eval mode, the checkpoint's metadata); CheckpointError on any problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise CheckpointError(f"checkpoint {path} is not a readable torch file ({type(e).__name__}); "
+                              f"re-train it with 'binpick train'") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {path} is not a binpick refiner checkpoint (format {FORMAT})")
+    try:
+        cfg = NetConfig(**blob["config"])
+    except TypeError as e:
+        raise CheckpointError(f"checkpoint {path} has an incompatible config: {e}") from None
+    if _digest(blob["state_dict"], blob["config"]) != blob["sha256"]:
+        raise CheckpointError(f"checkpoint {path} fails its content hash: the file was altered or damaged")
+    net = RefinerNet(cfg)
+    try:
+        net.load_state_dict(blob["state_dict"])
+    except RuntimeError as e:
+        raise CheckpointError(f"checkpoint {path} does not match the {cfg.kind} network: {str(e).splitlines()[0]}") from None
+    net.eval()
+    return net, {"config": blob["config"], "provenance": blob["provenance"], "sha256": blob["sha256"]}

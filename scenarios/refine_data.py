@@ -1,0 +1,74 @@
+"""Refiner inputs from BOP datasets: scene observations, training candidates, and refined results."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from perception.camera import backproject_K, depth_normals
+from perception.object_model import ObjectModel
+from perception.proposals import REPROPOSAL_RE_RAD, REPROPOSAL_TE_M, DetectorParams, Frame, get_source
+from refiner.inputs import SceneObservation
+from scenarios.bop_read import _json, scene_meta
+from scenarios.seeds import scene_seed
+
+STRIDE = 2
+"""Every second pixel in each direction: the refiner's cloud (a quarter of the pixels)."""
+
+
+def scene_observation(scene_dir: Path, frame: Frame) -> SceneObservation:
+    """The observed cloud of one frame with normals, confidence (if exported) and colour, and the bin."""
+    im = frame.im_id
+    mask = np.zeros(frame.depth_m.shape, bool)
+    mask[::STRIDE, ::STRIDE] = True
+    pts, px = backproject_K(frame.depth_m, frame.K, mask)
+    normals = depth_normals(frame.depth_m, frame.K)[px[:, 0], px[:, 1]]
+    conf_path = scene_dir / "confidence" / f"{im:06d}.png"
+    conf_img = cv2.imread(str(conf_path), cv2.IMREAD_GRAYSCALE) if conf_path.exists() else None
+    conf = conf_img[px[:, 0], px[:, 1]] / 255.0 if conf_img is not None else np.ones(len(pts))
+    rgb_img = cv2.imread(str(scene_dir / "rgb" / f"{im:06d}.png"))
+    rgb = rgb_img[px[:, 0], px[:, 1], ::-1] if rgb_img is not None else np.full((len(pts), 3), 128, np.uint8)
+    cam = _json(scene_dir / "scene_camera.json")[str(im)]
+    T_cam_world = np.eye(4)
+    if "cam_R_w2c" in cam:
+        T_cam_world[:3, :3] = np.array(cam["cam_R_w2c"], float).reshape(3, 3)
+        T_cam_world[:3, 3] = np.array(cam["cam_t_w2c"], float) * 1e-3
+    meta = scene_meta(scene_dir)
+    b = meta.get("bin", {"inner_length_mm": 1000, "inner_width_mm": 1000, "depth_mm": 300, "center_world_mm": [0, 0, 0]})
+    T_world_bin = np.eye(4)
+    T_world_bin[:3, 3] = np.array(b["center_world_mm"], float) * 1e-3
+    return SceneObservation(pts, normals, conf, rgb, T_cam_world @ T_world_bin,
+                            (b["inner_length_mm"] * 1e-3, b["inner_width_mm"] * 1e-3, b["depth_mm"] * 1e-3))
+
+
+def training_candidates(frame: Frame, models: dict[int, ObjectModel], detector_rows: list, seed: int,
+                        params: DetectorParams = DetectorParams(), repeats: int = 8) -> tuple[np.ndarray, np.ndarray, list]:
+    """(T0 (B, 4, 4), T_gt (B, 4, 4), models (B)) for training: ``repeats`` perturbed candidates around
+    every visible instance plus the detector's refinement cases; held-out categories never appear."""
+    rng = np.random.default_rng(scene_seed(seed, frame.scene_id * 1000 + frame.im_id))
+    T0, Tg, ms = [], [], []
+    params = DetectorParams(**{**params.__dict__, "max_candidates": 10_000})
+    for _ in range(repeats):
+        for p in get_source("perturbed")(frame, models, params, rng):
+            g = frame.gt[p.gt_index]
+            T0.append(p.T_cam_part)
+            Tg.append(g.T_cam_part)
+            ms.append(models[g.obj_id])
+    from cell import pose_metrics as pm
+
+    for e in detector_rows:
+        cands = [g for g in frame.gt if g.obj_id == e.obj_id]
+        if not cands:
+            continue
+        g = min(cands, key=lambda g: np.linalg.norm(g.T_cam_part[:3, 3] - e.T_cam_part[:3, 3]))
+        m = models[e.obj_id]
+        if (pm.te(e.T_cam_part, g.T_cam_part, m.discrete, m.axis)[0] > REPROPOSAL_TE_M
+                or pm.re(e.T_cam_part, g.T_cam_part, m.discrete, m.axis)[0] > REPROPOSAL_RE_RAD):
+            continue
+        T0.append(e.T_cam_part)
+        Tg.append(g.T_cam_part)
+        ms.append(m)
+    keep = [i for i, m in enumerate(ms) if not m.held_out]
+    return np.array([T0[i] for i in keep]).reshape(-1, 4, 4), np.array([Tg[i] for i in keep]).reshape(-1, 4, 4), \
+        [ms[i] for i in keep]

@@ -1,0 +1,65 @@
+"""Training a refiner on BOP datasets and refining a results CSV with it."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from perception.object_model import load_bop_models
+from refiner.training import concat_samples, make_samples, refine_samples
+from scenarios.bop_read import load_frames, scene_dirs
+from scenarios.bop_results import Estimate, read_results
+from scenarios.refine_data import scene_observation, training_candidates
+
+
+def build_training_set(datasets: list[Path], seed: int = 0, scenes: slice = slice(None), progress=None) -> tuple[dict, dict]:
+    """(samples, provenance) from the scenes of BOP datasets (perturbed + detector refinement cases)."""
+    parts, prov = [], {"datasets": [], "candidates": 0, "seed": seed}
+    for ds in datasets:
+        ds = Path(ds)
+        models = load_bop_models(ds)
+        det_csv = ds / "proposals" / "detector.csv"
+        det = read_results(det_csv, models.keys()) if det_csv.exists() else []
+        dirs = scene_dirs(ds)[scenes]
+        for d in dirs:
+            for frame in load_frames(d):
+                rows = [e for e in det if e.scene_id == frame.scene_id and e.im_id == frame.im_id]
+                T0, Tg, ms = training_candidates(frame, models, rows, seed)
+                if len(ms):
+                    parts.append(make_samples(scene_observation(d, frame), T0, Tg, ms, seed=frame.scene_id))
+            if progress is not None:
+                progress.update(1)
+        prov["datasets"].append({"path": str(ds), "scenes": [d.name for d in dirs], "detector_csv": det_csv.exists()})
+    data = concat_samples(parts)
+    prov["candidates"] = int(data["T0"].shape[0])
+    return data, prov
+
+
+def refine_results(dataset: Path, estimates: list[Estimate], net) -> tuple[list[Estimate], list[dict]]:
+    """Refine every estimate of a results list scene by scene (all candidates of an image as one batch).
+
+    Returns the refined estimates (time = refinement seconds of the batch) and a sidecar row each
+    (confidence, residual magnitude)."""
+    models = load_bop_models(dataset)
+    by_image: dict = {}
+    for e in estimates:
+        by_image.setdefault((e.scene_id, e.im_id), []).append(e)
+    out, side = [], []
+    for d in scene_dirs(dataset):
+        for frame in load_frames(d):
+            rows = by_image.get((frame.scene_id, frame.im_id), [])
+            if not rows:
+                continue
+            T0 = np.array([e.T_cam_part for e in rows])
+            t0 = time.perf_counter()
+            obs = scene_observation(d, frame)
+            data = make_samples(obs, T0, T0, [models[e.obj_id] for e in rows], seed=frame.scene_id)
+            T, conf, mag = refine_samples(net, data)
+            dt = time.perf_counter() - t0
+            for e, Tr, c, m in zip(rows, T.double().numpy(), conf.numpy(), mag.numpy()):
+                out.append(Estimate(e.scene_id, e.im_id, e.obj_id, float(c), Tr, dt, 0))
+                side.append({"scene_id": e.scene_id, "im_id": e.im_id, "obj_id": e.obj_id, "confidence": float(c),
+                             "residual_t_mm": float(m[0] * 1000), "residual_r_deg": float(np.degrees(m[1]))})
+    return out, side

@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+import torch
+
+from cell.part_catalog import PART_NAMES, get_part
+from perception.object_model import from_part
+from refiner.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from refiner.inputs import CONTEXT_FEATURES, SceneObservation
+from refiner.networks import NetConfig, RefinerNet
+from refiner.training import make_samples, refine_samples, train
+
+
+def synthetic_scene(n_parts=6, seed=0):
+    """Observed points sampled on posed models (camera-facing side), and perturbed candidates."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    names = ["stepped_block", "box_housing", "l_bracket", "gearbox_housing", "u_bracket", "offset_flange"][:n_parts]
+    models = [from_part(PART_NAMES.index(n) + 1, get_part(n), 400) for n in names]
+    T_gt, pts, nrm = [], [], []
+    for k, m in enumerate(models):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+        T[:3, 3] = [(k % 3 - 1) * 0.09, (k // 3 - 0.5) * 0.09, 0.6]
+        p = m.points_m @ T[:3, :3].T + T[:3, 3]
+        n = m.normals @ T[:3, :3].T
+        facing = np.sum(n * p, axis=1) < 0
+        pts.append(p[facing])
+        nrm.append(n[facing])
+        T_gt.append(T)
+    P = np.vstack(pts)
+    obs = SceneObservation(P, np.vstack(nrm), np.ones(len(P)), np.full((len(P), 3), 128, np.uint8),
+                           np.array([[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 0.75], [0, 0, 0, 1.0]]), (0.4, 0.3, 0.2))
+    T_gt = np.array(T_gt)
+    T0 = T_gt.copy()
+    T0[:, :3, 3] += rng.normal(0, 0.004, (n_parts, 3))
+    return obs, T0, T_gt, models
+
+
+def test_net_shapes_gate_and_bounds():
+    obs, T0, T_gt, models = synthetic_scene()
+    data = make_samples(obs, T0, T_gt, models)
+    assert data["context"].shape == (6, CONTEXT_FEATURES)
+    for cfg in (NetConfig(), NetConfig(kind="mlp"), NetConfig(gate=False), NetConfig(wavelet=False),
+                NetConfig(soft_corr=False), NetConfig(context=False), NetConfig(width=24)):
+        net = RefinerNet(cfg).eval()
+        T, conf, mag = refine_samples(net, data)
+        assert T.shape == (6, 4, 4) and conf.shape == (6,) and mag.shape == (6, 2)
+        assert (mag[:, 0] <= 0.020 * 3 ** 0.5 + 1e-6).all() and (mag[:, 1] <= np.radians(12) * 3 ** 0.5 + 1e-6).all()
+
+
+def test_a_few_training_steps_lower_the_loss():
+    parts = [make_samples(*synthetic_scene(seed=s)) for s in range(4)]
+    data = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+    net = RefinerNet(NetConfig())
+    hist = train(net, data, epochs=25, batch=8, lr=5e-3, seed=0)
+    assert hist[-1]["loss"] < 0.8 * hist[0]["loss"]
+
+
+def test_checkpoint_round_trip_is_deterministic_and_corruption_is_caught(tmp_path):
+    obs, T0, T_gt, models = synthetic_scene()
+    data = make_samples(obs, T0, T_gt, models)
+    net = RefinerNet(NetConfig())
+    train(net, data, epochs=2, batch=6)
+    path = tmp_path / "w.pt"
+    digest = save_checkpoint(path, net, {"note": "test"})
+    a, meta = load_checkpoint(path)
+    b, _ = load_checkpoint(path)
+    assert meta["sha256"] == digest and meta["provenance"] == {"note": "test"}
+    Ta, ca, _ = refine_samples(a, data)
+    Tb, cb, _ = refine_samples(b, data)
+    assert torch.equal(Ta, Tb) and torch.equal(ca, cb)
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(CheckpointError):
+        load_checkpoint(bad)
+    (tmp_path / "junk.pt").write_text("not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable"):
+        load_checkpoint(tmp_path / "junk.pt")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
