@@ -18,7 +18,7 @@ import torch
 
 POINT_FEATURES = 13
 """normalised xyz (3), normal (3), confidence, colour residual, nearest-model distance, corr. residual (3), |residual|."""
-POOLED_FEATURES = 2 * POINT_FEATURES + 10
+POOLED_FEATURES = 2 * POINT_FEATURES + 10 + 12
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,7 +77,7 @@ def point_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False) 
 def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
                     confidence_weighted: bool = True) -> torch.Tensor:
     """(B, POOLED_FEATURES): weighted means and deviations, trimmed and high-percentile residuals,
-    support, and model-side coverage."""
+    support, model-side coverage, and the point-to-plane normal equations of the correspondences."""
     f = point_features(c, tau_m, hard)
     w = c.valid.to(f.dtype) * (c.confidence if confidence_weighted else 1.0)
     mean = _wmean(f, w)
@@ -99,4 +99,12 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     facing = ((to_cam * c.model_normals).sum(-1) > 0).to(f.dtype)
     covered = (d_mo.min(dim=-1).values < 0.003).to(f.dtype)
     coverage = (covered * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
-    return torch.cat([mean, std, trimmed, q80, q90[:, None], near90[:, None], support, mean_conf, coverage], dim=1)
+    # the point-to-plane normal equations of the soft correspondences: J_i = [p_i x n_i, n_i],
+    # e_i = (target_i - p_i) . n_i; b = sum w J e and diag(sum w J^T J) carry the Gauss-Newton step
+    p_n = c.points / c.radius_m[:, None, None]
+    e = (f[..., 9:12] * c.normals).sum(-1)
+    J = torch.cat([torch.cross(p_n, c.normals, dim=-1), c.normals], dim=-1)
+    b_gn = _wmean(J * e[..., None], trim_w)
+    h_gn = _wmean(J * J, trim_w)
+    return torch.cat([mean, std, trimmed, q80, q90[:, None], near90[:, None], support, mean_conf, coverage,
+                      b_gn, h_gn], dim=1)
