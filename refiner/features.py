@@ -18,7 +18,7 @@ import torch
 
 POINT_FEATURES = 13
 """normalised xyz (3), normal (3), confidence, colour residual, nearest-model distance, corr. residual (3), |residual|."""
-POOLED_FEATURES = 2 * POINT_FEATURES + 10 + 12
+POOLED_FEATURES = 2 * POINT_FEATURES + 10 + 18
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,12 +99,15 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     facing = ((to_cam * c.model_normals).sum(-1) > 0).to(f.dtype)
     covered = (d_mo.min(dim=-1).values < 0.003).to(f.dtype)
     coverage = (covered * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
-    # the point-to-plane normal equations of the soft correspondences: J_i = [p_i x n_i, n_i],
-    # e_i = (target_i - p_i) . n_i; b = sum w J e and diag(sum w J^T J) carry the Gauss-Newton step
+    # the point-to-plane normal equations of the soft correspondences, for the local update
+    # [Exp(w) | d] that moves the model onto the observation: J_i = [q_i x n_i, n_i] (q_i ~ p_i),
+    # e_i = (p_i - q_i) . n_i, in radius units; b = sum w J e, JtJ, and one damped Gauss-Newton step
     p_n = c.points / c.radius_m[:, None, None]
-    e = (f[..., 9:12] * c.normals).sum(-1)
+    e = -(f[..., 9:12] * c.normals).sum(-1)
     J = torch.cat([torch.cross(p_n, c.normals, dim=-1), c.normals], dim=-1)
     b_gn = _wmean(J * e[..., None], trim_w)
-    h_gn = _wmean(J * J, trim_w)
+    JtJ = torch.einsum("bki,bkj,bk->bij", J, J, trim_w) / trim_w.sum(1).clamp_min(1e-6)[:, None, None]
+    damp = 1e-2 * JtJ.diagonal(dim1=1, dim2=2).mean(-1).clamp_min(1e-6)[:, None, None] * torch.eye(6)
+    step = torch.linalg.solve(JtJ + damp, b_gn[..., None])[..., 0]  # one damped Gauss-Newton step
     return torch.cat([mean, std, trimmed, q80, q90[:, None], near90[:, None], support, mean_conf, coverage,
-                      b_gn, h_gn], dim=1)
+                      b_gn, JtJ.diagonal(dim1=1, dim2=2), step], dim=1)

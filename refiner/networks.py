@@ -81,7 +81,7 @@ class RefinerNet(nn.Module):
         pooled = pooled_features(inputs, self.tau_m, hard=not c.soft_corr, confidence_weighted=c.soft_corr)
         ctx = context if c.context else torch.zeros_like(context)
         z = self.trunk(self.norm_in(torch.cat([pooled, ctx], dim=1)))
-        corr_stats = pooled[:, -24:-12]  # trimmed residuals, percentiles, support, confidence, coverage
+        corr_stats = pooled[:, -30:-18]  # trimmed residuals, percentiles, support, confidence, coverage
         g_logits = self.gate(torch.cat([ctx, corr_stats], dim=1)) if c.gate else torch.full_like(z[:, :6], 30.0)
         xi = bounded_residual(self.residual(z), g_logits)
         return xi, torch.sigmoid(self.confidence(z))[:, 0]

@@ -64,7 +64,7 @@ def test_pooled_features_shape_gradient_and_perfect_alignment():
                         camera_local=torch.tensor([0.0, 0.0, -0.6]).expand(B, 3))
     tau = torch.tensor(0.004, requires_grad=True)
     f = pooled_features(c, tau)
-    assert f.shape == (B, POOLED_FEATURES) and POOLED_FEATURES == 2 * POINT_FEATURES + 22
+    assert f.shape == (B, POOLED_FEATURES) and POOLED_FEATURES == 2 * POINT_FEATURES + 28
     assert torch.isfinite(f).all()
     near90 = f[:, 2 * POINT_FEATURES + 6]
     assert torch.allclose(near90, torch.zeros(B), atol=1e-3)  # observed points lie on the model (cdist rounding)
