@@ -125,6 +125,58 @@ def cmd_errors(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    import torch
+
+    from refiner.checkpoint import save_checkpoint
+    from refiner.networks import RefinerNet
+    from refiner.registry import net_config
+    from refiner.training import train
+    from scenarios.bop_read import scene_dirs
+    from scenarios.refiner_jobs import build_training_set
+
+    cfg = net_config(args.refiner)
+    datasets = [Path(d) for d in args.data.split(",")]
+    n_scenes = sum(len(scene_dirs(d)) for d in datasets)
+    progress = _progress(n_scenes, "scenes")
+    data, provenance = build_training_set(datasets, seed=args.seed, progress=progress)
+    progress.close()
+    torch.manual_seed(args.seed)
+    net = RefinerNet(cfg)
+    progress = _progress(args.epochs, "epochs")
+    history = train(net, data, epochs=args.epochs, seed=args.seed, progress=progress)
+    progress.close()
+    provenance.update(refiner=args.refiner, epochs=args.epochs, final_loss=history[-1])
+    digest = save_checkpoint(Path(args.out), net, provenance)
+    print(f"trained {args.refiner} on {provenance['candidates']} candidates from {n_scenes} scenes; "
+          f"final ADD-S {history[-1]['adds'] * 1000:.2f} mm; wrote {args.out} (sha256 {digest[:12]})")
+    return 0
+
+
+def cmd_refine(args) -> int:
+    from perception.object_model import load_bop_models
+    from refiner.checkpoint import load_checkpoint
+    from scenarios.bop_results import read_results, write_results
+    from scenarios.refiner_jobs import refine_results
+
+    dataset = Path(args.dataset)
+    net, meta = load_checkpoint(Path(args.checkpoint))
+    name = meta["provenance"].get("refiner", Path(args.checkpoint).stem)
+    src = dataset / "proposals" / f"{args.proposals}.csv"
+    estimates = read_results(src, load_bop_models(dataset).keys())
+    refined, sidecar = refine_results(dataset, estimates, net)
+    out = dataset / "refined" / f"{name}-{args.proposals}.csv"
+    write_results(out, refined)
+    out.with_suffix(".json").write_text(json.dumps({"checkpoint": str(args.checkpoint), "sha256": meta["sha256"],
+                                                    "candidates": sidecar}, indent=1))
+    summary = _score(dataset, refined)
+    summary["file"] = str(out)
+    _print_summary(summary, args.json)
+    if not args.json:
+        print(f"wrote {out} and {out.with_suffix('.json').name}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from scenarios.bench import bench_scene
 
@@ -186,6 +238,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_errors)
 
+    p = sub.add_parser("train", help="train a learned refiner on BOP datasets; writes a checkpoint")
+    p.add_argument("--refiner", default="waveletkan", help="waveletkan, waveletkan-no-*, waveletkan-compact or mlp")
+    p.add_argument("--data", required=True, help="comma-separated BOP dataset folders (binpick export-bop)")
+    p.add_argument("--epochs", type=int, default=25)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("refine", help="refine a dataset's proposals with a checkpoint; writes DATASET/refined/")
+    p.add_argument("dataset")
+    p.add_argument("--proposals", default="detector", help="SOURCE of DATASET/proposals/SOURCE.csv")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_refine)
+
     p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
     p.add_argument("what", choices=["scene"])
     p.add_argument("--scenario", default="dense")
@@ -207,11 +274,14 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # user-facing errors from the library layers
         from cell.part_catalog import UnknownPart
         from perception.proposals import UnknownSource
+        from refiner.checkpoint import CheckpointError
+        from refiner.registry import UnknownRefiner
         from scenarios.bop_read import DatasetError
         from scenarios.bop_results import ResultsError
         from scenarios.spec import ScenarioError
 
-        if isinstance(e, (ScenarioError, UnknownPart, UnknownSource, DatasetError, ResultsError, FileNotFoundError)):
+        if isinstance(e, (ScenarioError, UnknownPart, UnknownSource, UnknownRefiner, CheckpointError,
+                          DatasetError, ResultsError, FileNotFoundError)):
             print(f"binpick: error: {e}", file=sys.stderr)
             return 2
         raise

@@ -1,0 +1,38 @@
+"""Learned refiners by name: the network configuration each name stands for.
+
+``waveletkan`` is the paper's model; the six ``waveletkan-*`` names are the ablations of its
+Fig. 5(a); ``mlp`` is the MLP head on the same features.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from refiner.networks import NetConfig
+
+LEARNED: dict[str, NetConfig] = {
+    "waveletkan": NetConfig(),
+    "waveletkan-no-wavelet": NetConfig(wavelet=False),
+    "waveletkan-no-gate": NetConfig(gate=False),
+    "waveletkan-no-soft-corr": NetConfig(soft_corr=False),
+    "waveletkan-no-scale-reg": NetConfig(scale_reg=False),
+    "waveletkan-no-context": NetConfig(context=False),
+    "waveletkan-compact": NetConfig(width=24),
+    "mlp": NetConfig(kind="mlp"),
+}
+
+
+class UnknownRefiner(KeyError):
+    """A refiner name that is not registered; lists the valid names."""
+
+    def __init__(self, name: str):
+        super().__init__(f"unknown refiner {name!r}; available: {', '.join(LEARNED)}")
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+def net_config(name: str) -> NetConfig:
+    """The network configuration registered as ``name``."""
+    if name not in LEARNED:
+        raise UnknownRefiner(name)
+    return dataclasses.replace(LEARNED[name])

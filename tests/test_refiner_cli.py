@@ -1,0 +1,66 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from scenarios.bop_export import write_models, write_scene
+from scenarios.propose import propose_dataset
+from scenarios.scene import build_scene
+from scenarios.spec import parse_scenario
+
+SCENARIO = """
+[bin]
+inner_length_mm = 240
+inner_width_mm = 180
+depth_mm = 120
+[parts]
+mix = ["seen"]
+count = 8
+[camera]
+width_px = 320
+height_px = 240
+distance_mm = 520
+"""
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "scenarios.cli", *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("refds")
+    s = parse_scenario(SCENARIO, "refine-test.toml")
+    write_models(out)
+    with build_scene(s, 5) as scene:
+        write_scene(scene, out, 0, clean=False)
+    propose_dataset(out, "perturbed", seed=1)
+    return out
+
+
+def test_train_then_refine_is_deterministic(dataset, tmp_path):
+    ckpt = tmp_path / "wk.pt"
+    r = cli("train", "--refiner", "waveletkan-compact", "--data", dataset, "--epochs", "2", "--out", ckpt)
+    assert r.returncode == 0, r.stderr
+    assert "trained waveletkan-compact" in r.stdout and ckpt.exists()
+    runs = []
+    for _ in range(2):
+        r = cli("refine", dataset, "--proposals", "perturbed", "--checkpoint", ckpt, "--json")
+        assert r.returncode == 0, r.stderr
+        text = (dataset / "refined" / "waveletkan-compact-perturbed.csv").read_text()
+        runs.append([line.rsplit(",", 1)[0] for line in text.splitlines()])  # the time column is wall-clock
+        summary = json.loads(r.stdout)
+        assert summary["matched"] > 3
+    assert runs[0] == runs[1]
+    side = json.loads((dataset / "refined" / "waveletkan-compact-perturbed.json").read_text())
+    assert all(0.0 <= c["confidence"] <= 1.0 and c["residual_t_mm"] <= 20 * 3 ** 0.5 for c in side["candidates"])
+
+
+def test_bad_refiner_and_checkpoint_exit_2(dataset, tmp_path):
+    r = cli("train", "--refiner", "gear-net", "--data", dataset, "--out", tmp_path / "x.pt")
+    assert r.returncode == 2 and "waveletkan" in r.stderr and "Traceback" not in r.stderr
+    junk = tmp_path / "junk.pt"
+    junk.write_text("not torch")
+    r = cli("refine", dataset, "--proposals", "perturbed", "--checkpoint", junk)
+    assert r.returncode == 2 and "junk.pt" in r.stderr and "Traceback" not in r.stderr
