@@ -36,7 +36,7 @@ class RegistrationParams:
     fine_iterations: int = 10
     """ICP steps for the best ``keep`` hypotheses."""
     keep: int = 6
-    trim: float = 0.8
+    trim: float = 0.9
     """Share of correspondences kept (smallest distances)."""
 
 
@@ -73,7 +73,7 @@ def point_to_plane_step(src: np.ndarray, normals: np.ndarray, dst: np.ndarray, w
     A = np.hstack([np.cross(q, normals), normals]) * sw
     b = -np.einsum("ij,ij->i", src - dst, normals) * sw[:, 0]
     H = A.T @ A
-    x = np.linalg.solve(H + 1e-3 * np.trace(H) / 6 * np.eye(6) + 1e-12 * np.eye(6), A.T @ b)
+    x = np.linalg.solve(H + 1e-6 * np.trace(H) / 6 * np.eye(6) + 1e-12 * np.eye(6), A.T @ b)
     w = x[:3]
     ang = np.linalg.norm(w)
     if ang > max_angle_rad:
