@@ -8,7 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from cell.bin import BinSpec, zone_of
+from cell.bin import BinSpec
 from cell.part_model import PartModel
 from cell.se3 import transform_points
 
@@ -64,37 +64,9 @@ def _shrink_convex(poly: np.ndarray, d: float) -> np.ndarray | None:
     return out if np.sign(area_out) == np.sign(area2) and abs(area_out) > 1e-9 else None
 
 
-def _cell_centres(spec: BinSpec, shape, cell_m: float):
-    """(X, Y) bin-frame coordinates of the grid cell centres, each of ``shape``."""
-    x = -spec.inner_length_m / 2 + (np.arange(shape[0]) + 0.5) * cell_m
-    y = -spec.inner_width_m / 2 + (np.arange(shape[1]) + 0.5) * cell_m
-    return np.meshgrid(x, y, indexing="ij")
-
-
 def occupancy(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], cell_m: float = CELL_M) -> float:
     """Share of the inner floor area covered from above, in [0, 1]."""
     return float(footprint_mask(spec, parts, cell_m).mean())
-
-
-def zone_occupancy(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], cell_m: float = CELL_M) -> dict:
-    """Occupancy of each of the five zones, {zone: share in [0, 1]}."""
-    mask = footprint_mask(spec, parts, cell_m)
-    X, Y = _cell_centres(spec, mask.shape, cell_m)
-    rows, cols = mask.shape
-    zones = zone_of(spec, np.column_stack([X.ravel(), Y.ravel()])).reshape(rows, cols)
-    return {z: float(mask[zones == z].mean()) for z in sorted(set(zones.ravel()))}
-
-
-def local_occupancy(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], p_bin_m: np.ndarray,
-                    radius_m: float = 0.05, cell_m: float = CELL_M) -> np.ndarray:
-    """(N,) occupancy within ``radius_m`` of each (N, 2|3) floor point (bin frame), excluding nothing."""
-    mask = footprint_mask(spec, parts, cell_m)
-    X, Y = _cell_centres(spec, mask.shape, cell_m)
-    out = []
-    for q in np.atleast_2d(p_bin_m):
-        near = (X - q[0]) ** 2 + (Y - q[1]) ** 2 <= radius_m ** 2
-        out.append(float(mask[near].mean()) if near.any() else 0.0)
-    return np.array(out)
 
 
 def mean_footprint_m2(model: PartModel, rng: np.random.Generator, samples: int = 16) -> float:

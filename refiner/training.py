@@ -77,11 +77,8 @@ def train(net: RefinerNet, data: dict, epochs: int = 30, batch: int = 256, lr: f
 
 
 @torch.no_grad()
-def refine_samples(net: RefinerNet, data: dict, passes: int = 1) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(refined poses (B, 4, 4), confidence (B,), residual magnitude |xi| (B, 2): translation m, rotation rad).
-
-    A second pass re-uses the first pass's crop (the optional high-precision pass re-crops; see the
-    scene-level refine)."""
+def refine_samples(net: RefinerNet, data: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(refined poses (B, 4, 4), confidence (B,), residual magnitude |xi| (B, 2): translation m, rotation rad)."""
     xi, conf = net(_inputs(data, slice(None)), data["context"])
     T = apply_local_update(data["T0"], xi)
     mag = torch.stack([xi[:, :3].norm(dim=1), xi[:, 3:].norm(dim=1)], dim=1)

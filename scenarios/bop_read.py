@@ -25,7 +25,8 @@ def scene_dirs(dataset: Path) -> list[Path]:
     return dirs
 
 
-def _json(path: Path):
+def read_json(path: Path):
+    """A JSON file of the dataset; DatasetError naming the path when missing or malformed."""
     try:
         return json.loads(path.read_text())
     except FileNotFoundError:
@@ -36,8 +37,8 @@ def _json(path: Path):
 
 def load_frames(scene_dir: Path) -> list[Frame]:
     """Every image of one scene folder as a Frame (sensor depth, K, ground truth with visible masks)."""
-    cams, gts = _json(scene_dir / "scene_camera.json"), _json(scene_dir / "scene_gt.json")
-    infos = _json(scene_dir / "scene_gt_info.json") if (scene_dir / "scene_gt_info.json").exists() else {}
+    cams, gts = read_json(scene_dir / "scene_camera.json"), read_json(scene_dir / "scene_gt.json")
+    infos = read_json(scene_dir / "scene_gt_info.json") if (scene_dir / "scene_gt_info.json").exists() else {}
     frames = []
     for im_key in sorted(cams, key=int):
         cam = cams[im_key]
@@ -64,7 +65,7 @@ def load_frames(scene_dir: Path) -> list[Frame]:
 def scene_meta(scene_dir: Path) -> dict:
     """binpick's scene_meta.json (scenario, occupancy, zones, detector and sensor settings); {} if absent."""
     path = scene_dir / "scene_meta.json"
-    return _json(path) if path.exists() else {}
+    return read_json(path) if path.exists() else {}
 
 
 def detector_params(meta: dict) -> DetectorParams:

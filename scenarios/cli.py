@@ -89,24 +89,27 @@ def _print_summary(summary: dict, as_json: bool) -> None:
     print(json.dumps(summary, indent=1) if as_json else format_summary(summary))
 
 
-def _score(dataset: Path, estimates) -> dict:
-    from perception.object_model import load_bop_models
+def _score(dataset: Path, estimates, models: dict) -> dict:
     from scenarios.pose_errors import load_ground_truth, score_estimates, summarize
 
     gt, occ = load_ground_truth(dataset)
-    scored, unmatched = score_estimates(estimates, gt, occ, load_bop_models(dataset))
+    scored, unmatched = score_estimates(estimates, gt, occ, models)
     return summarize(scored, unmatched)
 
 
 def cmd_propose(args) -> int:
+    from perception.object_model import load_bop_models
+    from perception.proposals import get_source
     from scenarios.bop_read import scene_dirs
     from scenarios.propose import propose_dataset
 
     dataset = Path(args.dataset)
+    get_source(args.source)  # an unknown source fails before any work
+    models = load_bop_models(dataset)
     progress = _progress(len(scene_dirs(dataset)), "scenes")
-    out, estimates = propose_dataset(dataset, args.source, seed=args.seed, progress=progress)
+    out, estimates = propose_dataset(dataset, args.source, seed=args.seed, progress=progress, models=models)
     progress.close()
-    summary = _score(dataset, estimates)
+    summary = _score(dataset, estimates, models)
     summary["file"] = str(out)
     _print_summary(summary, args.json)
     if not args.json:
@@ -121,7 +124,7 @@ def cmd_errors(args) -> int:
     dataset = Path(args.dataset)
     models = load_bop_models(dataset)
     estimates = read_results(Path(args.csv), models.keys())
-    _print_summary(_score(dataset, estimates), args.json)
+    _print_summary(_score(dataset, estimates, models), args.json)
     return 0
 
 
@@ -163,13 +166,14 @@ def cmd_refine(args) -> int:
     net, meta = load_checkpoint(Path(args.checkpoint))
     name = meta["provenance"].get("refiner", Path(args.checkpoint).stem)
     src = dataset / "proposals" / f"{args.proposals}.csv"
-    estimates = read_results(src, load_bop_models(dataset).keys())
-    refined, sidecar = refine_results(dataset, estimates, net)
+    models = load_bop_models(dataset)
+    estimates = read_results(src, models.keys())
+    refined, sidecar = refine_results(dataset, estimates, net, models)
     out = dataset / "refined" / f"{name}-{args.proposals}.csv"
     write_results(out, refined)
     out.with_suffix(".json").write_text(json.dumps({"checkpoint": str(args.checkpoint), "sha256": meta["sha256"],
                                                     "candidates": sidecar}, indent=1))
-    summary = _score(dataset, refined)
+    summary = _score(dataset, refined, models)
     summary["file"] = str(out)
     _print_summary(summary, args.json)
     if not args.json:

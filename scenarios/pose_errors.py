@@ -14,7 +14,7 @@ import numpy as np
 from cell import pose_metrics as pm
 from perception.object_model import ObjectModel
 from perception.proposals import REPROPOSAL_RE_RAD, REPROPOSAL_TE_M
-from scenarios.bop_read import scene_dirs, scene_meta, _json
+from scenarios.bop_read import read_json, scene_dirs, scene_meta
 
 OCCUPANCY_BINS = (0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 1.01)
 
@@ -40,7 +40,7 @@ def load_ground_truth(dataset: Path) -> tuple[dict, dict]:
     gt, occ = {}, {}
     for d in scene_dirs(dataset):
         sid = int(d.name)
-        for im_key, insts in _json(d / "scene_gt.json").items():
+        for im_key, insts in read_json(d / "scene_gt.json").items():
             rows = []
             for g in insts:
                 T = np.eye(4)

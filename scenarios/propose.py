@@ -13,10 +13,13 @@ from scenarios.bop_results import Estimate, write_results
 from scenarios.seeds import scene_seed
 
 
-def propose_dataset(dataset: Path, source: str, seed: int = 0, progress=None) -> tuple[Path, list[Estimate]]:
-    """Propose for every image of ``dataset``; writes ``dataset/proposals/SOURCE.csv``."""
+def propose_dataset(dataset: Path, source: str, seed: int = 0, progress=None,
+                    models: dict | None = None) -> tuple[Path, list[Estimate]]:
+    """Propose for every image of ``dataset``; writes ``dataset/proposals/SOURCE.csv``.
+
+    ``models`` (the dataset's ObjectModels) are loaded when not given."""
     fn = get_source(source)
-    models = load_bop_models(dataset)
+    models = load_bop_models(dataset) if models is None else models
     estimates = []
     for d in scene_dirs(dataset):
         params = detector_params(scene_meta(d))

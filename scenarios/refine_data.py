@@ -1,16 +1,18 @@
 """Refiner inputs from BOP datasets: scene observations, training candidates, and refined results."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from cell import pose_metrics as pm
 from perception.camera import backproject_K, depth_normals
 from perception.object_model import ObjectModel
 from perception.proposals import REPROPOSAL_RE_RAD, REPROPOSAL_TE_M, DetectorParams, Frame, get_source
 from refiner.inputs import SceneObservation
-from scenarios.bop_read import _json, scene_meta
+from scenarios.bop_read import read_json, scene_meta
 from scenarios.seeds import scene_seed
 
 STRIDE = 2
@@ -29,7 +31,7 @@ def scene_observation(scene_dir: Path, frame: Frame) -> SceneObservation:
     conf = conf_img[px[:, 0], px[:, 1]] / 255.0 if conf_img is not None else np.ones(len(pts))
     rgb_img = cv2.imread(str(scene_dir / "rgb" / f"{im:06d}.png"))
     rgb = rgb_img[px[:, 0], px[:, 1], ::-1] if rgb_img is not None else np.full((len(pts), 3), 128, np.uint8)
-    cam = _json(scene_dir / "scene_camera.json")[str(im)]
+    cam = read_json(scene_dir / "scene_camera.json")[str(im)]
     T_cam_world = np.eye(4)
     if "cam_R_w2c" in cam:
         T_cam_world[:3, :3] = np.array(cam["cam_R_w2c"], float).reshape(3, 3)
@@ -48,15 +50,13 @@ def training_candidates(frame: Frame, models: dict[int, ObjectModel], detector_r
     every visible instance plus the detector's refinement cases; held-out categories never appear."""
     rng = np.random.default_rng(scene_seed(seed, frame.scene_id * 1000 + frame.im_id))
     T0, Tg, ms = [], [], []
-    params = DetectorParams(**{**params.__dict__, "max_candidates": 10_000})
+    params = dataclasses.replace(params, max_candidates=10_000)
     for _ in range(repeats):
         for p in get_source("perturbed")(frame, models, params, rng):
             g = frame.gt[p.gt_index]
             T0.append(p.T_cam_part)
             Tg.append(g.T_cam_part)
             ms.append(models[g.obj_id])
-    from cell import pose_metrics as pm
-
     for e in detector_rows:
         cands = [g for g in frame.gt if g.obj_id == e.obj_id]
         if not cands:

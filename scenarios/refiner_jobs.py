@@ -37,12 +37,13 @@ def build_training_set(datasets: list[Path], seed: int = 0, scenes: slice = slic
     return data, prov
 
 
-def refine_results(dataset: Path, estimates: list[Estimate], net) -> tuple[list[Estimate], list[dict]]:
+def refine_results(dataset: Path, estimates: list[Estimate], net, models: dict | None = None
+                   ) -> tuple[list[Estimate], list[dict]]:
     """Refine every estimate of a results list scene by scene (all candidates of an image as one batch).
 
     Returns the refined estimates (time = refinement seconds of the batch) and a sidecar row each
     (confidence, residual magnitude)."""
-    models = load_bop_models(dataset)
+    models = load_bop_models(dataset) if models is None else models
     by_image: dict = {}
     for e in estimates:
         by_image.setdefault((e.scene_id, e.im_id), []).append(e)

@@ -109,7 +109,7 @@ def _independent_errors(dataset, csv_path):
                  for D in discrete for Rc in rots)
         te = np.linalg.norm(t_e - t_g)
         mesh = trimesh.load(dataset / "models" / f"obj_{obj:06d}.ply")
-        x = mesh.sample(3000, seed=1) if hasattr(mesh, "sample") else None
+        x = mesh.sample(3000, seed=1)
         a_g, a_e = x @ R_g.T + t_g, x @ R_e.T + t_e
         d = np.sqrt(((a_g[:, None] - a_e[None]) ** 2).sum(-1)).min(axis=1)
         out.append((te, re, d.mean()))
