@@ -129,7 +129,8 @@ class Arm:
         """Track a sampled trajectory in physics: (T,) times from 0, (T, 6) positions and velocities.
 
         Targets are interpolated linearly at every physics step; ``on_step()`` runs after each step
-        (tools use it to monitor their grasp). The last target is held for ``settle_s`` more.
+        (tools use it to monitor their grasp) and stops the motion where it returns True. The last
+        target is held for ``settle_s`` more.
         """
         times_s = np.asarray(times_s, float)
         q_rad = np.asarray(q_rad, float)
@@ -145,9 +146,10 @@ class Arm:
             vel = np.array([np.interp(t, times_s, qd[:, j]) for j in range(6)]) if k * dt <= times_s[-1] else np.zeros(6)
             self._command(target, vel)
             self.world.step()
-            if on_step is not None:
-                on_step()
             worst = max(worst, float(np.max(np.abs(self.q() - target))))
+            if on_step is not None and on_step():
+                self._command(self.q(), np.zeros(6))
+                return Tracking(worst, float(np.max(np.abs(self.q() - target))), k)
         return Tracking(worst, float(np.max(np.abs(self.q() - q_rad[-1]))), n)
 
     def move_linear(self, T_world_tcp_goal: np.ndarray, speed_m_s: float = 0.1, on_step=None,

@@ -21,7 +21,8 @@ TOOLS = ("suction", "jaw")
 class ToolGeometry:
     """Dimensions of both tools, metres."""
 
-    suction_shaft_length_m: float = 0.08
+    suction_shaft_length_m: float = 0.16
+    """Long and thin, so the wrist stays above the rim of a deep bin."""
     suction_shaft_radius_m: float = 0.008
     cup_radius_m: float = 0.010
     """Outer radius of the suction cup rim."""
@@ -32,12 +33,15 @@ class ToolGeometry:
     """Finger box (x, y thickness, z length)."""
     max_opening_m: float = 0.08
     """Largest gap between the fingers."""
+    jaw_extension_m: float = 0.10
+    """Rod between the flange and the jaw's palm (same purpose as the long suction shaft)."""
+    jaw_extension_radius_m: float = 0.012
 
     def T_flange_tcp_z_m(self, tool: str) -> float:
         """Offset of the TCP along the flange z axis: the cup face, or the fingertip midpoint minus 1 cm."""
         if tool == "suction":
             return self.suction_shaft_length_m + self.cup_length_m
-        return self.palm_size_m[2] + self.finger_size_m[2] - 0.01
+        return self.jaw_extension_m + self.palm_size_m[2] + self.finger_size_m[2] - 0.01
 
 
 def _box(size, xyz, rgba="0.2 0.2 0.2 1"):
@@ -79,13 +83,15 @@ def tool_xml(tool: str, g: ToolGeometry) -> str:
         px, py, pz = g.palm_size_m
         fx, fy, fz = g.finger_size_m
         half = g.max_opening_m / 2
-        palm = f'<link name="jaw_palm">{_inertial(0.25)}{_box(g.palm_size_m, (0, 0, pz / 2), "0.3 0.3 0.35 1")}</link>'
+        E = g.jaw_extension_m
+        palm = (f'<link name="jaw_palm">{_inertial(0.30)}{_cyl(g.jaw_extension_radius_m, E, E / 2, "0.6 0.6 0.65 1")}'
+                f'{_box(g.palm_size_m, (0, 0, E + pz / 2), "0.3 0.3 0.35 1")}</link>')
         xml = palm + _fixed("tool_joint", "link6", "jaw_palm", 0.0)
         for side, sign in (("left", 1), ("right", -1)):
             xml += (f'<link name="finger_{side}">{_inertial(0.04)}'
                     f'{_box(g.finger_size_m, (0, sign * fy / 2, fz / 2), "0.15 0.15 0.15 1")}</link>'
                     f'<joint name="finger_{side}_joint" type="prismatic"><parent link="jaw_palm"/>'
-                    f'<child link="finger_{side}"/><origin xyz="0 0 {pz:.5f}"/>'
+                    f'<child link="finger_{side}"/><origin xyz="0 0 {E + pz:.5f}"/>'
                     f'<axis xyz="0 {sign} 0"/><limit lower="0" upper="{half:.5f}" effort="60" velocity="0.2"/>'
                     f'</joint>')
         return xml + tcp + _fixed("tcp_joint", "jaw_palm", "tcp", g.T_flange_tcp_z_m("jaw"))

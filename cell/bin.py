@@ -91,6 +91,17 @@ def _open_box_boxes(length, width, height, t):
     ]
 
 
+def container_boxes_world(spec: BinSpec) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(half_extents, centre) in world metres of every slab of the bin and the tray (floor and walls)."""
+    t = spec.wall_thickness_m
+    out = []
+    for size, T in ((( spec.inner_length_m, spec.inner_width_m, spec.depth_m), spec.T_world_bin),
+                    (spec.tray_inner_m, spec.T_world_tray)):
+        for half, c in _open_box_boxes(*size, t):
+            out.append((np.array(half, float), T[:3, 3] + np.array(c, float)))
+    return out
+
+
 def _spawn_open_box(world: World, boxes, position, rgba) -> int:
     p = world.p
     half = [list(h) for h, _ in boxes]

@@ -33,8 +33,19 @@ def inv_T(T: np.ndarray) -> np.ndarray:
 
 
 def T_from_pos_quat(pos_m, quat_xyzw) -> np.ndarray:
-    """4x4 transform from a position (3,) in metres and a PyBullet quaternion (x, y, z, w)."""
-    return make_T(Rotation.from_quat(np.asarray(quat_xyzw, float)).as_matrix(), np.asarray(pos_m, float))
+    """4x4 transform from a position (3,) in metres and a PyBullet quaternion (x, y, z, w).
+
+    Written out (not scipy's Rotation): this runs in the planner's validity checker."""
+    x, y, z, w = quat_xyzw
+    n = x * x + y * y + z * z + w * w
+    s = 2.0 / n if n > 0 else 0.0
+    T = np.empty((4, 4))
+    T[0, 0], T[0, 1], T[0, 2] = 1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)
+    T[1, 0], T[1, 1], T[1, 2] = s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)
+    T[2, 0], T[2, 1], T[2, 2] = s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)
+    T[:3, 3] = pos_m
+    T[3] = (0.0, 0.0, 0.0, 1.0)
+    return T
 
 
 def pos_quat_from_T(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

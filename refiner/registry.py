@@ -24,8 +24,8 @@ LEARNED: dict[str, NetConfig] = {
 class UnknownRefiner(KeyError):
     """A refiner name that is not registered; lists the valid names."""
 
-    def __init__(self, name: str):
-        super().__init__(f"unknown refiner {name!r}; available: {', '.join(LEARNED)}")
+    def __init__(self, name: str, available=None):
+        super().__init__(f"unknown refiner {name!r}; available: {', '.join(available or LEARNED)}")
 
     def __str__(self) -> str:
         return self.args[0]

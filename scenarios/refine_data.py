@@ -19,18 +19,25 @@ STRIDE = 2
 """Every second pixel in each direction: the refiner's cloud (a quarter of the pixels)."""
 
 
-def scene_observation(scene_dir: Path, frame: Frame) -> SceneObservation:
-    """The observed cloud of one frame with normals, confidence (if exported) and colour, and the bin."""
-    im = frame.im_id
-    mask = np.zeros(frame.depth_m.shape, bool)
+def observation_from_arrays(depth_m: np.ndarray, K: np.ndarray, confidence: np.ndarray | None,
+                            rgb: np.ndarray | None, T_cam_world: np.ndarray, T_world_bin: np.ndarray,
+                            bin_size_m: tuple) -> SceneObservation:
+    """The refiner's view of one image: (H, W) depth (m) and confidence, (H, W, 3) RGB, poses 4x4."""
+    mask = np.zeros(depth_m.shape, bool)
     mask[::STRIDE, ::STRIDE] = True
-    pts, px = backproject_K(frame.depth_m, frame.K, mask)
-    normals = depth_normals(frame.depth_m, frame.K)[px[:, 0], px[:, 1]]
+    pts, px = backproject_K(depth_m, K, mask)
+    normals = depth_normals(depth_m, K)[px[:, 0], px[:, 1]]
+    conf = confidence[px[:, 0], px[:, 1]] if confidence is not None else np.ones(len(pts))
+    colours = rgb[px[:, 0], px[:, 1]] if rgb is not None else np.full((len(pts), 3), 128, np.uint8)
+    return SceneObservation(pts, normals, conf, colours, T_cam_world @ T_world_bin, tuple(bin_size_m))
+
+
+def scene_observation(scene_dir: Path, frame: Frame) -> SceneObservation:
+    """The observed cloud of one exported frame with normals, confidence (if exported) and colour, and the bin."""
+    im = frame.im_id
     conf_path = scene_dir / "confidence" / f"{im:06d}.png"
     conf_img = cv2.imread(str(conf_path), cv2.IMREAD_GRAYSCALE) if conf_path.exists() else None
-    conf = conf_img[px[:, 0], px[:, 1]] / 255.0 if conf_img is not None else np.ones(len(pts))
     rgb_img = cv2.imread(str(scene_dir / "rgb" / f"{im:06d}.png"))
-    rgb = rgb_img[px[:, 0], px[:, 1], ::-1] if rgb_img is not None else np.full((len(pts), 3), 128, np.uint8)
     cam = read_json(scene_dir / "scene_camera.json")[str(im)]
     T_cam_world = np.eye(4)
     if "cam_R_w2c" in cam:
@@ -40,8 +47,9 @@ def scene_observation(scene_dir: Path, frame: Frame) -> SceneObservation:
     b = meta.get("bin", {"inner_length_mm": 1000, "inner_width_mm": 1000, "depth_mm": 300, "center_world_mm": [0, 0, 0]})
     T_world_bin = np.eye(4)
     T_world_bin[:3, 3] = np.array(b["center_world_mm"], float) * 1e-3
-    return SceneObservation(pts, normals, conf, rgb, T_cam_world @ T_world_bin,
-                            (b["inner_length_mm"] * 1e-3, b["inner_width_mm"] * 1e-3, b["depth_mm"] * 1e-3))
+    return observation_from_arrays(frame.depth_m, frame.K, None if conf_img is None else conf_img / 255.0,
+                                   None if rgb_img is None else rgb_img[:, :, ::-1], T_cam_world, T_world_bin,
+                                   (b["inner_length_mm"] * 1e-3, b["inner_width_mm"] * 1e-3, b["depth_mm"] * 1e-3))
 
 
 def training_candidates(frame: Frame, models: dict[int, ObjectModel], detector_rows: list, seed: int,

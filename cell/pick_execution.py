@@ -1,0 +1,199 @@
+"""Executing one pick in physics and recording what happened (the facts a judge needs).
+
+The motion arrives as plain arrays. Free-space motion to the pre-grasp runs kinematically (the arm
+is teleported; nothing is in contact there, the planner checked it); the approach, the grasp, the
+lift, the transfer while holding and the release are simulated step by step. Contacts of the arm
+with the bin and with other parts, the seal or finger gap, and any loss of the part are recorded.
+A physics blow-up (non-finite state, a body moving faster than 10 m/s) ends the pick as a fault.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from cell.arm import HOME_Q_RAD, Arm
+from cell.bin import BinSpec, inside_inner_volume, inside_tray
+from cell.se3 import T_from_pos_quat, inv_T, transform_points
+from cell.tools import ParallelJaw, SuctionCup
+
+MAX_SPEED_M_S = 10.0
+RELEASE_SETTLE_S = 0.8
+
+
+@dataclasses.dataclass(frozen=True)
+class Motion:
+    """One sampled trajectory: (T,) times from 0, (T, 6) joint positions and velocities."""
+
+    times_s: np.ndarray
+    q_rad: np.ndarray
+    qd_rad_s: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class PickMotions:
+    tool: str
+    to_pregrasp: Motion
+    approach: Motion
+    lift: Motion
+    transfer: Motion
+    opening_m: float = 0.0
+
+
+@dataclasses.dataclass
+class ExecutionReport:
+    """Measured facts of one executed pick."""
+
+    grasp_state: str = "none"
+    """suction: 'sealed' or the seal test's reason; jaw: 'closed' or 'empty' (fingers met)."""
+    grasped_body: int = -1
+    """Body held after the grasp (-1: none)."""
+    held_after_lift: bool = False
+    held_after_transfer: bool = False
+    lost_in: str = ""
+    """Phase in which a held part was lost ('lift' or 'transfer'), or ''."""
+    robot_bin_contact: bool = False
+    """The arm or tool touched the bin walls during approach, grasp or lift."""
+    load_bin_contact: bool = False
+    """The held part touched the bin walls while being lifted out."""
+    robot_part_contacts: list = dataclasses.field(default_factory=list)
+    """Bodies other than the target the tool touched during the approach."""
+    target_in_tray: bool = False
+    target_in_bin: bool = True
+    tray_bodies: list = dataclasses.field(default_factory=list)
+    """Part bodies resting in the tray after the release."""
+    fault: str = ""
+    """Non-empty on a physics fault: what went wrong."""
+    seconds: dict = dataclasses.field(default_factory=dict)
+
+
+def _check_physics(world, bodies) -> str:
+    p = world.p
+    for b in bodies:
+        pos, orn = p.getBasePositionAndOrientation(b)
+        lin, _ = p.getBaseVelocity(b)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(orn))):
+            return f"body {b} has a non-finite pose"
+        if np.linalg.norm(lin) > MAX_SPEED_M_S:
+            return f"body {b} moves at {np.linalg.norm(lin):.1f} m/s"
+    return ""
+
+
+def body_position(world, body: int) -> np.ndarray:
+    return np.array(world.p.getBasePositionAndOrientation(body)[0])
+
+
+def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_bodies: list[int],
+                 bin_body: int, spec: BinSpec, park_q: np.ndarray = HOME_Q_RAD) -> ExecutionReport:
+    """Run the pick in ``world``; the arm ends (teleported) at ``park_q``."""
+    rep = ExecutionReport()
+    p = world.p
+    cup = SuctionCup(arm) if motions.tool == "suction" else None
+    jaw = ParallelJaw(arm) if motions.tool == "jaw" else None
+
+    def grip_step():
+        if cup is not None:
+            cup.monitor()
+        else:
+            jaw.hold()
+
+    def touching(a, b) -> bool:
+        return len(p.getContactPoints(a, b)) > 0
+
+    def watch_approach():
+        if touching(arm.body, bin_body):
+            rep.robot_bin_contact = True
+        for b in part_bodies:
+            if b != target_body and b not in rep.robot_part_contacts and touching(arm.body, b):
+                rep.robot_part_contacts.append(b)
+
+    steps = [0]
+
+    def approach_step() -> bool:
+        """Suction: the vacuum is on during the approach; stop as soon as a seal forms (a compliant
+        cup does not push the part around)."""
+        watch_approach()
+        steps[0] += 1
+        return cup is not None and steps[0] % 2 == 0 and cup.seal_test().ok
+
+    def held() -> int:
+        if cup is not None:
+            return cup.held_body if cup.held_body is not None else -1
+        if jaw.opening_m() < 0.002:
+            return -1
+        for b in part_bodies:
+            fingers = [len(p.getContactPoints(arm.body, b, linkIndexA=j)) > 0 for j in arm.finger_joints]
+            if all(fingers):
+                return b
+        return -1
+
+    def follow(m: Motion, on_step, from_here: bool = False):
+        q = m.q_rad
+        if from_here:  # blend out the offset between where the arm is and where the motion starts
+            w = 1.0 - m.times_s / max(m.times_s[-1], 1e-9)
+            q = q + w[:, None] * (arm.q() - q[0])
+        arm.follow(m.times_s, q, m.qd_rad_s, on_step=on_step, settle_s=0.05)
+        rep.fault = rep.fault or _check_physics(world, part_bodies)
+
+    t0 = time.perf_counter()
+    if jaw is not None:
+        jaw.set_opening(motions.opening_m)
+    arm.set_q(motions.to_pregrasp.q_rad[-1])
+    rep.seconds["free"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    follow(motions.approach, approach_step)
+    if not rep.fault:
+        if cup is not None:
+            seal = cup.activate()
+            rep.grasp_state = seal.reason
+        else:
+            rep.grasp_state = "closed" if jaw.close() > 0.002 else "empty"
+        rep.grasped_body = held()
+    rep.seconds["grasp"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if not rep.fault:
+        def on_lift():
+            grip_step()
+            watch_approach()
+            b = held()
+            # the walls, not the floor the part was lying on
+            if b >= 0 and any(c[5][2] > spec.T_world_bin[2, 3] + 0.01 for c in p.getContactPoints(b, bin_body)):
+                rep.load_bin_contact = True
+        follow(motions.lift, on_lift, from_here=True)
+        rep.held_after_lift = held() >= 0 and rep.grasped_body >= 0
+        if rep.grasped_body >= 0 and not rep.held_after_lift:
+            rep.lost_in = "lift"
+    rep.seconds["lift"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if not rep.fault and rep.held_after_lift:
+        follow(motions.transfer, grip_step)
+        rep.held_after_transfer = held() >= 0
+        if not rep.held_after_transfer:
+            rep.lost_in = "transfer"
+    if cup is not None:
+        cup.release()
+    else:
+        jaw.open(duration_s=0.3)
+    if not rep.fault:
+        world.step(int(RELEASE_SETTLE_S / world.settings.time_step_s))
+        rep.fault = _check_physics(world, part_bodies)
+    rep.seconds["transfer"] = time.perf_counter() - t0
+
+    arm.set_q(park_q)
+    pos = np.array([body_position(world, b) for b in part_bodies]).reshape(-1, 3)
+    in_tray = inside_tray(spec, pos) if len(pos) else np.zeros(0, bool)
+    rep.tray_bodies = [b for b, ok in zip(part_bodies, in_tray) if ok]
+    rep.target_in_tray = target_body in rep.tray_bodies
+    p_bin = transform_points(inv_T(spec.T_world_bin), body_position(world, target_body)[None])
+    rep.target_in_bin = bool(inside_inner_volume(spec, p_bin, margin_m=0.01)[0])
+    return rep
+
+
+def T_world_body(world, body: int) -> np.ndarray:
+    """4x4 world pose of a body's base."""
+    pos, quat = world.p.getBasePositionAndOrientation(body)
+    return T_from_pos_quat(pos, quat)

@@ -1,0 +1,127 @@
+"""What the robot believes is around it, as FCL objects: the bin, the tray, a table under them, the
+parts at their *estimated* poses, and the observed cloud as voxels wherever no estimate explains it.
+
+One obstacle manager is built per target part (the target itself, and the cloud it explains, are
+left out: the tool must touch it). FCL has no margin, so clearance comes from a distance query.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import fcl
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cell.bin import BinSpec, container_boxes_world
+from cell.part_model import PartModel
+from cell.se3 import inv_T, make_T, transform_points
+from planner.robot_model import fcl_transform
+
+VOXEL_M = 0.008
+"""Edge of a cloud voxel."""
+EXPLAINED_M = 0.006
+"""A cloud point within this distance of an estimated part's surface is explained by it."""
+WALL_PAD_M = 0.005
+"""The bin, tray and table are padded by this much: FCL has no margin, the arm tracks within a few mm."""
+TABLE_TOP_M = -0.011
+"""World z of the table top the bin and tray stand on (just under the bin floor slab)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimatedPart:
+    """A part where the robot believes it is."""
+
+    key: int
+    """Candidate index (or any unique id)."""
+    model: PartModel
+    T_world_part: np.ndarray
+
+
+def convex_object(vertices: np.ndarray, faces: np.ndarray, T_world: np.ndarray) -> fcl.CollisionObject:
+    """An FCL convex object from a convex piece's vertices and triangles, placed at ``T_world``."""
+    flat = np.column_stack([np.full(len(faces), 3), faces]).ravel()
+    obj = fcl.CollisionObject(fcl.Convex(np.asarray(vertices, float), len(faces), flat))
+    obj.setTransform(fcl_transform(T_world))
+    return obj
+
+
+def _box_object(half: np.ndarray, centre: np.ndarray) -> fcl.CollisionObject:
+    obj = fcl.CollisionObject(fcl.Box(*(2 * half)))
+    obj.setTransform(fcl_transform(make_T(t=centre)))
+    return obj
+
+
+class CollisionScene:
+    """Obstacles in the world frame, metres."""
+
+    def __init__(self, spec: BinSpec, parts: list[EstimatedPart], cloud_world_m: np.ndarray | None = None):
+        self.spec = spec
+        self.static = [_box_object(h + WALL_PAD_M, c) for h, c in container_boxes_world(spec)]
+        self.static.append(_box_object(np.array([1.5, 1.5, 0.05]), np.array([0.0, 0.0, TABLE_TOP_M - 0.05])))
+        self.parts = {e.key: e for e in parts}
+        self.part_objects = {e.key: [convex_object(pc.vertices, pc.faces, e.T_world_part) for pc in e.model.pieces]
+                             for e in parts}
+        self._surface = {e.key: transform_points(e.T_world_part, e.model.sample_surface(400, np.random.default_rng(0)))
+                         for e in parts}
+        self.voxels_m, self.voxel_owner = self._unexplained_voxels(cloud_world_m)
+
+    def _unexplained_voxels(self, cloud: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(V, 3) voxel centres of cloud points no estimate explains, and (V,) the key of the nearest
+        estimate when it is within 15 mm (-1 otherwise), so a target's own stray points can be skipped."""
+        if cloud is None or len(cloud) == 0:
+            return np.zeros((0, 3)), np.zeros(0, int)
+        p_bin = transform_points(inv_T(self.spec.T_world_bin), cloud)
+        s = self.spec
+        inside = (np.abs(p_bin[:, 0]) < s.inner_length_m / 2 - 0.004) & (np.abs(p_bin[:, 1]) < s.inner_width_m / 2 - 0.004) \
+            & (p_bin[:, 2] > 0.004)
+        pts = cloud[inside]
+        keys = np.array(list(self._surface), int)
+        if len(keys) and len(pts):
+            surf = np.vstack([self._surface[k] for k in keys])
+            owner = np.repeat(keys, [len(self._surface[k]) for k in keys])
+            d, i = cKDTree(surf).query(pts)
+            pts, d, near = pts[d > EXPLAINED_M], d[d > EXPLAINED_M], owner[i[d > EXPLAINED_M]]
+            near = np.where(d < 0.015, near, -1)
+        else:
+            near = np.full(len(pts), -1)
+        if not len(pts):
+            return np.zeros((0, 3)), np.zeros(0, int)
+        cells, idx = np.unique(np.floor(pts / VOXEL_M).astype(int), axis=0, return_index=True)
+        return (cells + 0.5) * VOXEL_M, near[idx]
+
+    def obstacles(self, exclude_key: int | None = None, include_parts: bool = True) -> fcl.DynamicAABBTreeCollisionManager:
+        """A manager of every obstacle except part ``exclude_key`` and the voxels it explains."""
+        objs = list(self.static)
+        if include_parts:
+            for k, o in self.part_objects.items():
+                if k != exclude_key:
+                    objs += o
+        half = np.full(3, VOXEL_M / 2)
+        for c, owner in zip(self.voxels_m, self.voxel_owner):
+            if exclude_key is None or owner != exclude_key:
+                objs.append(_box_object(half, c))
+        m = fcl.DynamicAABBTreeCollisionManager()
+        m.registerObjects(objs)
+        m.setup()
+        return m
+
+    def target_manager(self, key: int) -> fcl.DynamicAABBTreeCollisionManager:
+        """A manager holding only the estimated pieces of part ``key``."""
+        m = fcl.DynamicAABBTreeCollisionManager()
+        m.registerObjects(list(self.part_objects[key]))
+        m.setup()
+        return m
+
+
+def in_collision(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCollisionManager) -> bool:
+    """Whether any object of manager ``a`` touches any of ``b``."""
+    data = fcl.CollisionData()
+    a.collide(b, data, fcl.defaultCollisionCallback)
+    return bool(data.result.is_collision)
+
+
+def clearance_m(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCollisionManager) -> float:
+    """Smallest distance between the objects of ``a`` and ``b`` (<= 0 when touching)."""
+    data = fcl.DistanceData()
+    a.distance(b, data, fcl.defaultDistanceCallback)
+    return float(data.result.min_distance)

@@ -1,0 +1,194 @@
+"""Grasp synthesis per part model: suction points on flat patches and antipodal jaw grasps.
+
+Both are found by casting rays against the part's own collision shape (its convex pieces) in a
+private PyBullet client, so a grasp passes here exactly when the cell's physical seal or finger
+contacts would find the same surface. Results are cached on disk by the model's content hash and
+the tool geometry.
+
+A grasp is the TCP pose in the part frame, ``T_part_tcp``: for suction the TCP is the cup face
+centre with z pointing into the surface; for the jaw the TCP is between the fingers, z is the
+approach direction and y the closing axis.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+
+import numpy as np
+
+from cell.arm_urdf import ToolGeometry
+from cell.cache import cache_dir
+from cell.part_body import spawn_part
+from cell.part_model import PartModel
+from cell.se3 import make_T
+from cell.tools import JawParams, SuctionParams
+from cell.world import PhysicsSettings, World
+
+GRAVITY_M_S2 = 9.81
+LIFT_ACCEL_M_S2 = 3.0
+"""Vertical acceleration the grip must withstand on top of gravity."""
+TORQUE_ARM_FRACTION = 0.5
+"""The cup resists a moment of vacuum force x cup radius x this fraction."""
+FRICTION_COEFF = 0.4
+"""Finger-part friction assumed for the antipodal cone (conservative: the cell uses about 0.5-1.2)."""
+COLLISION_MARGIN_TOL_M = 0.0025
+"""PyBullet's convex shapes carry a collision margin of about 1 mm: rays hit that far outside the mesh."""
+CACHE_VERSION = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class Grasp:
+    """One grasp of one part model."""
+
+    tool: str
+    """'suction' or 'jaw'."""
+    T_part_tcp: np.ndarray
+    """(4, 4) TCP pose in the part frame at the grasp, metres."""
+    quality: float
+    """In [0, 1]: seal flatness and torque margin (suction), cone alignment and COM offset (jaw)."""
+    width_m: float = 0.0
+    """Jaw: distance between the two contacts (0 for suction)."""
+
+
+def _ray_hits(p, body, starts, ends):
+    """(N,) hit body ids, (N,) hit fractions, (N, 3) hit points, (N, 3) normals."""
+    out = []
+    for k in range(0, len(starts), 8000):
+        out += p.rayTestBatch(starts[k:k + 8000].tolist(), ends[k:k + 8000].tolist())
+    ids = np.array([h[0] for h in out])
+    frac = np.array([h[2] for h in out])
+    pts = np.array([h[3] for h in out], float).reshape(-1, 3)
+    nrm = np.array([h[4] for h in out], float).reshape(-1, 3)
+    return ids, frac, pts, nrm
+
+
+def _surface_samples(model: PartModel, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) points and outward unit normals, evenly spread over the surface (deterministic)."""
+    rng = np.random.default_rng(seed)
+    areas = model.mesh.area_faces
+    face = rng.choice(len(areas), size=n, p=areas / areas.sum())
+    tri = model.mesh.triangles[face]
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    pts = tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0])
+    return pts, model.mesh.face_normals[face]
+
+
+def _frame_z(z: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
+    """3x3 rotation whose z column is ``z`` and x column is as close as possible to ``x_hint``."""
+    z = z / np.linalg.norm(z)
+    x = x_hint - (x_hint @ z) * z
+    if np.linalg.norm(x) < 1e-6:
+        x = np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def suction_grasps(model: PartModel, p, body, geometry: ToolGeometry, params: SuctionParams,
+                   n_samples: int = 600) -> list[Grasp]:
+    """Cup poses on flat patches: a rim ring of rays must all hit the part within the flatness and
+    normal tolerances of the cell's seal test, and the part's weight must be held (force and torque)."""
+    pts, nrm = _surface_samples(model, n_samples, seed=1)
+    r = geometry.cup_radius_m * 0.9
+    ang = np.linspace(0, 2 * np.pi, params.rim_points, endpoint=False)
+    ring = np.column_stack([r * np.cos(ang), r * np.sin(ang), np.zeros_like(ang)])
+    weight_n = model.mass_kg * (GRAVITY_M_S2 + LIFT_ACCEL_M_S2)
+    if weight_n > params.vacuum_force_n:
+        return []
+    R = np.array([_frame_z(-n, np.array([1.0, 0.0, 0.0])) for n in nrm])  # cup z into the surface
+    rim = pts[:, None, :] + np.einsum("nij,kj->nki", R, ring)             # (N, K, 3)
+    back = 0.02
+    starts = rim - back * R[:, None, :, 2]
+    ends = rim + back * R[:, None, :, 2]
+    ids, frac, _, hn = _ray_hits(p, body, starts.reshape(-1, 3), ends.reshape(-1, 3))
+    K = params.rim_points
+    ids, frac, hn = ids.reshape(-1, K), frac.reshape(-1, K), hn.reshape(-1, K, 3)
+    d = (frac * 2 * back) - back
+    spread = d.max(axis=1) - d.min(axis=1)
+    cos_n = -np.einsum("nkj,nj->nk", hn, R[:, :, 2])
+    ok = (ids == body).all(axis=1) & (spread <= params.flatness_tol_m) & \
+         (cos_n >= np.cos(np.radians(params.normal_tol_deg))).all(axis=1)
+    # the cup axis hangs vertical while lifting: the weight acts along it, offset by the COM's
+    # distance from the axis line
+    lever_m = np.linalg.norm(np.cross(-pts, R[:, :, 2]), axis=1)
+    capacity = params.vacuum_force_n * geometry.cup_radius_m * TORQUE_ARM_FRACTION
+    moment = model.mass_kg * GRAVITY_M_S2 * lever_m
+    ok &= moment <= capacity
+    quality = (1 - spread / params.flatness_tol_m) * 0.5 + (1 - moment / capacity) * 0.5
+    return [Grasp("suction", make_T(R[i], pts[i]), float(np.clip(quality[i], 0, 1))) for i in np.flatnonzero(ok)]
+
+
+def jaw_grasps(model: PartModel, p, body, geometry: ToolGeometry, n_samples: int = 400,
+               approaches: int = 8) -> list[Grasp]:
+    """Antipodal pairs on the outermost surfaces along a closing line, within the jaw stroke and the
+    friction cone, each with ``approaches`` approach directions about the closing axis."""
+    pts, nrm = _surface_samples(model, n_samples, seed=2)
+    reach = geometry.max_opening_m + 0.02
+    # the near contact must be the outermost surface on its side, the far contact on the other
+    ids_a, frac_a, hit_a, _ = _ray_hits(p, body, pts + reach * nrm, pts - 1e-4 * nrm)
+    ids_b, _, hit_b, n_b = _ray_hits(p, body, pts - reach * nrm, pts)
+    near_ok = (ids_a == body) & (np.linalg.norm(hit_a - pts, axis=1) < COLLISION_MARGIN_TOL_M)
+    width = np.linalg.norm(hit_b - pts, axis=1)
+    axis = (hit_b - pts) / np.maximum(width, 1e-9)[:, None]
+    cone = np.cos(np.arctan(FRICTION_COEFF))
+    cos_a, cos_b = -(nrm * axis).sum(1), (n_b * axis).sum(1)
+    ok = near_ok & (ids_b == body) & (width > 0.004) & (width < geometry.max_opening_m - 0.012) & \
+         (cos_a >= cone) & (cos_b >= cone)
+    out = []
+    for i in np.flatnonzero(ok):
+        centre = 0.5 * (pts[i] + hit_b[i])
+        q = float(0.5 * (min(cos_a[i], cos_b[i]) - cone) / (1 - cone) + 0.5 * np.exp(-np.linalg.norm(centre) / 0.02))
+        y = axis[i]
+        x0 = _frame_z(y, np.array([1.0, 0.0, 0.0]))[:, 0]
+        for k in range(approaches):
+            a = 2 * np.pi * k / approaches
+            z = np.cos(a) * x0 + np.sin(a) * np.cross(y, x0)
+            R = np.column_stack([np.cross(y, z), y, z])
+            out.append(Grasp("jaw", make_T(R, centre), q, float(width[i])))
+    return out
+
+
+def _dedupe(grasps: list[Grasp], min_dist_m: float, limit: int) -> list[Grasp]:
+    """Best-first, dropping grasps whose TCP is within ``min_dist_m`` of a kept one with the same z."""
+    kept: list[Grasp] = []
+    for g in sorted(grasps, key=lambda g: -g.quality):
+        if all(np.linalg.norm(g.T_part_tcp[:3, 3] - k.T_part_tcp[:3, 3]) >= min_dist_m
+               or g.T_part_tcp[:3, 2] @ k.T_part_tcp[:3, 2] < 0.9 for k in kept):
+            kept.append(g)
+        if len(kept) >= limit:
+            break
+    return kept
+
+
+def _cache_key(model: PartModel, tool: str, geometry: ToolGeometry) -> str:
+    blob = json.dumps([CACHE_VERSION, model.content_hash, tool, dataclasses.asdict(geometry),
+                       dataclasses.asdict(SuctionParams()), dataclasses.asdict(JawParams())], default=float)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeometry()) -> list[Grasp]:
+    """The grasps of ``model`` for ``tool`` ('suction' or 'jaw'), best first; cached on disk."""
+    if tool not in ("suction", "jaw"):
+        raise ValueError(f"unknown tool {tool!r}; available: suction, jaw")
+    path = cache_dir("grasps") / f"{model.name}-{tool}-{_cache_key(model, tool, geometry)}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return [Grasp(tool, T, float(q), float(w)) for T, q, w in zip(z["T"], z["quality"], z["width"])]
+    with World(PhysicsSettings(gravity_m_s2=0.0)) as world:
+        body = spawn_part(world, model, np.eye(4))
+        if tool == "suction":
+            grasps = _dedupe(suction_grasps(model, world.p, body, geometry, SuctionParams()), 0.004, 64)
+        else:
+            grasps = _dedupe(jaw_grasps(model, world.p, body, geometry), 0.003, 96)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, T=np.array([g.T_part_tcp for g in grasps]).reshape(-1, 4, 4),
+             quality=np.array([g.quality for g in grasps]), width=np.array([g.width_m for g in grasps]))
+    tmp.replace(path)
+    return grasps
+
+
+def grasp_points_m(grasps: list[Grasp]) -> np.ndarray:
+    """(G, 3) TCP positions of grasps in the part frame."""
+    return np.array([g.T_part_tcp[:3, 3] for g in grasps]).reshape(-1, 3)

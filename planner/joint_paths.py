@@ -1,0 +1,72 @@
+"""Joint-space paths with OMPL: RRTConnect over the arm's joint box, validity from the collision model.
+
+The validity-checking resolution is a fraction of the space's extent (OMPL's convention); 0.001 of
+a six-joint box is about 0.006 rad per check here, fine enough that no colliding state slips
+between two checked ones (see PLATFORM-NOTES). Planning is seeded per call, so a seed fixes the path.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+CHECK_RESOLUTION = 0.001
+ou.setLogLevel(ou.LOG_WARN)
+
+
+def _seed(seed: int) -> None:
+    # OMPL warns that reseeding after the first draw is not deterministic; per process and with
+    # one planner at a time it is (tested), so the message is silenced.
+    ou.setLogLevel(ou.LOG_NONE)
+    ou.RNG.setSeed(int(seed) % (2 ** 31 - 1) + 1)
+    ou.setLogLevel(ou.LOG_WARN)
+
+
+def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[[np.ndarray], bool],
+                    lower_rad: np.ndarray, upper_rad: np.ndarray, seed: int = 0, time_limit_s: float = 1.0,
+                    simplify_s: float = 0.1) -> np.ndarray | None:
+    """(W, n) collision-free waypoints from ``q_start`` to ``q_goal`` (both included), or None.
+
+    ``is_valid(q)`` is the collision model; straight joint-space segments between waypoints are
+    valid at the checking resolution. The path is shortened by OMPL's simplifier.
+    """
+    q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
+    n = len(q_start)
+    if not (is_valid(q_start) and is_valid(q_goal)):
+        return None
+    space = ob.RealVectorStateSpace(n)
+    bounds = ob.RealVectorBounds(n)
+    for i in range(n):
+        bounds.setLow(i, float(min(lower_rad[i], q_start[i], q_goal[i])))
+        bounds.setHigh(i, float(max(upper_rad[i], q_start[i], q_goal[i])))
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    ss.setStateValidityChecker(lambda s: bool(is_valid(np.array([s[i] for i in range(n)]))))
+    start, goal = space.allocState(), space.allocState()
+    for i in range(n):
+        start[i], goal[i] = float(q_start[i]), float(q_goal[i])
+    ss.setStartAndGoalStates(start, goal)
+    si = ss.getSpaceInformation()
+    si.setStateValidityCheckingResolution(CHECK_RESOLUTION)
+    ss.setPlanner(og.RRTConnect(si))
+    _seed(seed)
+    try:
+        ss.solve(time_limit_s)
+        if not ss.haveExactSolutionPath():
+            return None
+        if simplify_s > 0:
+            ss.simplifySolution(simplify_s)
+        path = ss.getSolutionPath()
+        return np.array([[path.getState(k)[i] for i in range(n)] for k in range(path.getStateCount())])
+    finally:
+        ss.clear()
+        del ss, si, space, bounds, start, goal
+
+
+def segment_valid(q_a: np.ndarray, q_b: np.ndarray, is_valid: Callable[[np.ndarray], bool], step_rad: float = 0.005) -> bool:
+    """Whether every state on the straight joint-space segment is valid, checked every ``step_rad``."""
+    k = max(2, int(np.ceil(np.max(np.abs(q_b - q_a)) / step_rad)) + 1)
+    return all(is_valid(q_a + s * (q_b - q_a)) for s in np.linspace(0.0, 1.0, k))

@@ -1,0 +1,308 @@
+"""Grasp selection and motion planning for one pick.
+
+For the best candidates (by refined confidence) and each allowed tool, the part's grasps are placed
+at the refined pose and screened with the tool alone in FCL: the tool must be free at the grasp
+(a jaw's open fingers must straddle the part), at the pre-grasp and along the straight approach;
+the approach clearance comes from a distance query. Screened grasps are ranked by
+``w_conf * confidence + w_quality * quality + w_clear * clearance`` with clearance weighted most, as
+the paper's planner prefers clearance over a slightly higher score. The best few get full plans:
+IK (planning client), Cartesian approach and lift lines, OMPL paths to the pre-grasp and from the
+lift to the tray (carrying the part), all timed with ruckig.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from cell.arm_urdf import ToolGeometry
+from cell.part_model import PartModel
+from cell.se3 import inv_T, make_T, rot_x, rot_z
+from planner.collision_scene import CollisionScene, clearance_m, in_collision
+from planner.grasps import Grasp, part_grasps
+from planner.joint_paths import plan_joint_path
+from planner.robot_model import RobotModel, joint_limits
+from planner.trajectories import JointLimits, JointTrajectory, time_line, time_path
+
+
+AVOID_RADIUS_M = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanParams:
+    pregrasp_m: float = 0.07
+    """Stand-off along the approach axis before the straight approach."""
+    press_m: float = 0.001
+    """Suction: how far past the estimated surface the cup is driven (keeps the rim in contact)."""
+    lift_clear_m: float = 0.04
+    """The lift ends this far above the bin rim plus the part's diameter."""
+    max_tilt_deg: float = 45.0
+    """Largest angle between the approach axis and straight down."""
+    grasps_per_candidate: int = 12
+    candidates: int = 10
+    full_plans: int = 12
+    full_plans_per_candidate: int = 2
+    clearance_cap_m: float = 0.02
+    w_conf: float = 0.3
+    w_quality: float = 0.2
+    w_clear: float = 0.5
+    line_speed_m_s: float = 0.10
+    """Approach speed (contact at the end)."""
+    lift_speed_m_s: float = 0.30
+    line_accel_m_s2: float = 1.5
+    line_jerk_m_s3: float = 15.0
+    jaw_backoffs_m: tuple = (0.0, 0.005, 0.009)
+    """A jaw grasp may sit this far back along the approach, so fingertips clear what lies under the part."""
+    path_time_s: float = 1.0
+    release_above_m: float = 0.05
+    """Release with the part's lowest point this high above the tray floor."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanCandidate:
+    """A refined candidate as the planner sees it."""
+
+    key: int
+    model: PartModel
+    T_world_part: np.ndarray
+    confidence: float
+
+
+@dataclasses.dataclass
+class GraspCheck:
+    """The planner's verdict on one grasp of one candidate."""
+
+    key: int
+    tool: str
+    grasp_index: int
+    ok: bool
+    reason: str
+    """'screened' (passed the tool-only checks, not planned further), 'ok' (planned), or the first
+    failed check: grasp_collision, pregrasp_collision, approach_collision (tool only); ik,
+    arm_collision, arm_approach_ik/jump/collision, arm_lift_ik/jump/collision, path, transfer (full
+    plan)."""
+    clearance_m: float = float("nan")
+    score: float = float("nan")
+
+
+@dataclasses.dataclass
+class PickPlan:
+    """Everything the cell needs to execute a pick, as plain arrays."""
+
+    key: int
+    tool: str
+    grasp: Grasp
+    T_world_tcp: np.ndarray
+    """Grasp TCP pose at the refined part pose (before the suction press)."""
+    to_pregrasp: JointTrajectory
+    approach: JointTrajectory
+    lift: JointTrajectory
+    transfer: JointTrajectory
+    opening_m: float
+    """Jaw opening for the approach (0 for suction)."""
+    clearance_m: float
+    score: float
+    timings_s: dict
+
+
+def _yaw_to_world_x(T_world_tcp: np.ndarray) -> np.ndarray:
+    """The suction TCP rotated about its axis so its x axis points along world +x as far as possible."""
+    R = T_world_tcp[:3, :3]
+    z = R[:, 2]
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    if np.linalg.norm(x) < 1e-6:
+        return T_world_tcp
+    x /= np.linalg.norm(x)
+    a = np.arctan2(x @ R[:, 1], x @ R[:, 0])
+    return T_world_tcp @ make_T(rot_z(a))
+
+
+def _along_z(T: np.ndarray, d_m: float) -> np.ndarray:
+    """``T`` moved by ``d_m`` along its own z axis."""
+    return T @ make_T(t=[0.0, 0.0, d_m])
+
+
+class PickPlanner:
+    """Plans picks for an xArm6 at the world origin over one bin."""
+
+    def __init__(self, bin_top_z_m: float, T_world_place: np.ndarray, home_q_rad: np.ndarray,
+                 geometry: ToolGeometry = ToolGeometry(), params: PlanParams = PlanParams(),
+                 limits: JointLimits = JointLimits.xarm6()):
+        self.bin_top_z_m, self.T_world_place = bin_top_z_m, T_world_place
+        self.home_q_rad = np.asarray(home_q_rad, float)
+        self.geometry, self.params, self.limits = geometry, params, limits
+        self._robots: dict[str, RobotModel] = {}
+
+    def robot(self, tool: str) -> RobotModel:
+        if tool not in self._robots:
+            self._robots[tool] = RobotModel(tool, self.geometry)
+        return self._robots[tool]
+
+    def close(self) -> None:
+        for r in self._robots.values():
+            r.close()
+        self._robots.clear()
+
+    # -- screening ------------------------------------------------------------------------------
+    def screen(self, cand: PlanCandidate, tool: str, scene: CollisionScene, obstacles,
+               avoid_m: np.ndarray | None = None) -> list[tuple]:
+        """[(score, GraspCheck, T_world_tcp, grasp, opening)] for the candidate's grasps with ``tool``;
+        grasps within ``AVOID_RADIUS_M`` of an ``avoid_m`` (K, 3) world point are skipped."""
+        P, robot = self.params, self.robot(tool)
+        target = scene.target_manager(cand.key)
+        out, cos_tilt = [], np.cos(np.radians(P.max_tilt_deg))
+        grasps = part_grasps(cand.model, tool, self.geometry)
+        placed = []
+        for i, g in enumerate(grasps):
+            T = cand.T_world_part @ g.T_part_tcp
+            if -T[2, 2] < cos_tilt:
+                continue
+            if avoid_m is not None and len(avoid_m) and np.min(np.linalg.norm(avoid_m - T[:3, 3], axis=1)) < AVOID_RADIUS_M:
+                continue
+            placed.append((g.quality * (-T[2, 2]), i, g, _yaw_to_world_x(T) if tool == "suction" else T))
+        placed.sort(key=lambda x: -x[0])
+        for _, i, g, T in placed[: P.grasps_per_candidate]:
+            opening = min(g.width_m + 0.02, self.geometry.max_opening_m) if tool == "jaw" else 0.0
+            robot.set_opening(opening)
+            check = GraspCheck(cand.key, tool, i, False, "screened")
+            free = False
+            for back in ((0.002,) if tool == "suction" else P.jaw_backoffs_m):
+                robot.place_tool(_along_z(T, -back))
+                if not (in_collision(robot.tool_manager, target) or in_collision(robot.tool_manager, obstacles)):
+                    free = True
+                    T = T if tool == "suction" else _along_z(T, -back)
+                    break
+            if not free:
+                check.reason = "grasp_collision"
+            else:
+                ok = True
+                for d in np.linspace(P.pregrasp_m, 0.01, 7):
+                    robot.place_tool(_along_z(T, -d))
+                    if in_collision(robot.tool_manager, obstacles) or (d == P.pregrasp_m and in_collision(robot.tool_manager, target)):
+                        check.reason = "pregrasp_collision" if d == P.pregrasp_m else "approach_collision"
+                        ok = False
+                        break
+                if ok:
+                    robot.place_tool(_along_z(T, -0.01))
+                    check.clearance_m = min(clearance_m(robot.tool_manager, obstacles), P.clearance_cap_m)
+                    check.ok = True
+                    check.score = (P.w_conf * cand.confidence + P.w_quality * g.quality
+                                   + P.w_clear * max(check.clearance_m, 0.0) / P.clearance_cap_m)
+            out.append((check.score if check.ok else -1.0, check, T, g, opening))
+        return out
+
+    # -- full plan ------------------------------------------------------------------------------
+    def _line(self, robot: RobotModel, T_a: np.ndarray, T_b: np.ndarray, q_seed: np.ndarray, is_valid,
+              speed_m_s: float) -> tuple[JointTrajectory | None, str]:
+        """(timed straight TCP line from T_a to T_b (same orientation), 'ok') with every sample IK'd
+        and checked, or (None, 'ik' | 'jump' | 'collision')."""
+        P = self.params
+        length = float(np.linalg.norm(T_b[:3, 3] - T_a[:3, 3]))
+        t, s = time_line(length, speed_m_s, P.line_accel_m_s2, P.line_jerk_m_s3)
+        keep = np.unique(np.concatenate([np.arange(0, len(t), 3), [len(t) - 1]]))
+        qs, q = [], q_seed
+        for k in keep:
+            T = T_a.copy()
+            T[:3, 3] = (1 - s[k]) * T_a[:3, 3] + s[k] * T_b[:3, 3]
+            q = robot.solve_ik(T, q, restarts=0 if qs else 3)
+            if q is None:
+                return None, "ik"
+            if qs and np.max(np.abs(q - qs[-1])) > 0.3:
+                return None, "jump"
+            if not is_valid(q):
+                return None, "collision"
+            qs.append(q)
+        qs = np.array(qs)
+        tk = t[keep]
+        return JointTrajectory(tk, qs, np.gradient(qs, tk, axis=0) if len(tk) > 1 else np.zeros_like(qs)), "ok"
+
+    def full_plan(self, cand: PlanCandidate, tool: str, T: np.ndarray, g: Grasp, opening: float,
+                  scene: CollisionScene, obstacles, q_start: np.ndarray, seed: int) -> tuple[PickPlan | None, str]:
+        P, robot = self.params, self.robot(tool)
+        timings = {}
+        t0 = time.perf_counter()
+        robot.detach()
+        robot.set_opening(opening)
+        everything = scene.obstacles(exclude_key=None)
+
+        def valid_all(q):
+            robot.place(q)
+            return not in_collision(robot.manager, everything)
+
+        def valid_open(q):  # near the target: everything but the target
+            robot.place(q)
+            return not in_collision(robot.manager, obstacles)
+
+        T_grasp = _along_z(T, P.press_m) if tool == "suction" else T
+        T_pre = _along_z(T, -P.pregrasp_m)
+        q_pre = robot.solve_ik(T_pre, q_start)
+        if q_pre is None:
+            return None, "ik"
+        if not valid_all(q_pre):
+            return None, "arm_collision"
+        approach, why = self._line(robot, T_pre, T_grasp, q_pre, valid_open, P.line_speed_m_s)
+        if approach is None:
+            return None, f"arm_approach_{why}"
+        timings["ik_s"] = time.perf_counter() - t0
+        z_lift = max(T[2, 3] + P.pregrasp_m, self.bin_top_z_m + cand.model.diameter_m + P.lift_clear_m)
+        T_lift = T_grasp.copy()
+        T_lift[2, 3] = z_lift
+        lift, why = self._line(robot, T_grasp, T_lift, approach.q_rad[-1], valid_open, P.lift_speed_m_s)
+        if lift is None:
+            return None, f"arm_lift_{why}"
+        t1 = time.perf_counter()
+        lo, hi = joint_limits(robot)
+        path = plan_joint_path(q_start, q_pre, valid_all, lo, hi, seed=seed, time_limit_s=P.path_time_s)
+        if path is None:
+            return None, "path"
+        # transfer carrying the part (at its believed pose in the cup); the target is now the load
+        robot.attach(list(cand.model.pieces), inv_T(T_grasp) @ cand.T_world_part)
+        # the part hangs at most one diameter below the cup
+        T_place = make_T(rot_x(np.pi), self.T_world_place[:3, 3] + [0.0, 0.0, cand.model.diameter_m + P.release_above_m])
+        q_place = robot.solve_ik(T_place, lift.q_rad[-1])
+        transfer_path = None
+        if q_place is not None:
+            transfer_path = plan_joint_path(lift.q_rad[-1], q_place, valid_open, lo, hi, seed=seed + 1,
+                                            time_limit_s=P.path_time_s)
+        robot.detach()
+        if transfer_path is None:
+            return None, "transfer"
+        timings["paths_s"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        to_pre = time_path(path, self.limits)
+        transfer = time_path(transfer_path, self.limits)
+        timings["time_s"] = time.perf_counter() - t2
+        return PickPlan(cand.key, tool, g, T, to_pre, approach, lift, transfer, opening, float("nan"),
+                        float("nan"), timings), "ok"
+
+    def plan(self, candidates: list[PlanCandidate], scene: CollisionScene, tools: tuple[str, ...],
+             q_start: np.ndarray, seed: int = 0, avoid: dict | None = None) -> tuple[PickPlan | None, list[GraspCheck]]:
+        """The best executable pick over candidates and tools, and every grasp check made.
+
+        ``avoid`` maps a tool to (K, 3) world points of grasps that failed before (a cell does not
+        retry the same grasp on a part that did not move)."""
+        P = self.params
+        ranked, checks = [], []
+        for cand in sorted(candidates, key=lambda c: -c.confidence)[: P.candidates]:
+            obstacles = scene.obstacles(exclude_key=cand.key)
+            for tool in tools:
+                for score, check, T, g, opening in self.screen(cand, tool, scene, obstacles, (avoid or {}).get(tool)):
+                    checks.append(check)
+                    if check.ok:
+                        ranked.append((score, len(ranked), cand, tool, T, g, opening, check, obstacles))
+        ranked.sort(key=lambda r: (-r[0], r[1]))
+        tries: dict[int, int] = {}
+        for score, _, cand, tool, T, g, opening, check, obstacles in ranked:
+            if sum(tries.values()) >= P.full_plans:
+                break
+            if tries.get(cand.key, 0) >= P.full_plans_per_candidate:
+                continue
+            tries[cand.key] = tries.get(cand.key, 0) + 1
+            plan, reason = self.full_plan(cand, tool, T, g, opening, scene, obstacles, q_start, seed)
+            check.reason = reason
+            if plan is not None:
+                plan.clearance_m, plan.score = check.clearance_m, score
+                return plan, checks
+            check.ok = False
+        return None, checks

@@ -1,0 +1,58 @@
+"""Pose refiners for live frames of a pick session, looked up by name.
+
+``none`` keeps the coarse pose (confidence = the proposal's score); ``oracle`` replaces it by the
+ground truth of the instance the proposal came from (the upper bound a perfect refiner reaches);
+every learned refiner (:data:`refiner.registry.LEARNED`) runs its network on the candidates of the
+frame as one batch, from the shipped weights ``refiner/weights/NAME.pt`` or a given checkpoint.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from refiner.registry import LEARNED, UnknownRefiner
+
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "refiner" / "weights"
+PICK_REFINERS = ("none", "oracle", *LEARNED)
+
+
+class LiveRefiner:
+    """Refines (B, 4, 4) camera-frame candidate poses of one frame."""
+
+    def __init__(self, name: str, checkpoint: Path | None = None):
+        self.name, self.net = name, None
+        if name in LEARNED:
+            from refiner.checkpoint import CheckpointError, load_checkpoint
+
+            path = Path(checkpoint) if checkpoint else WEIGHTS_DIR / f"{name}.pt"
+            if not path.exists():
+                raise CheckpointError(f"no weights for refiner {name!r} at {path}; train them with "
+                                      f"'binpick train --refiner {name} DATASET --out {path}' or pass --checkpoint")
+            self.net, self.meta = load_checkpoint(path)
+
+    def refine(self, obs, T0_cam: np.ndarray, models: list, T_gt_cam: np.ndarray, scores: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, float]:
+        """(refined poses (B, 4, 4), confidence (B,), wall-clock seconds of the batch)."""
+        t0 = time.perf_counter()
+        if len(T0_cam) == 0:
+            return T0_cam.reshape(0, 4, 4), np.zeros(0), 0.0
+        if self.name == "none":
+            T, conf = T0_cam.copy(), np.asarray(scores, float)
+        elif self.name == "oracle":
+            T, conf = T_gt_cam.copy(), np.ones(len(T0_cam))
+        else:
+            from refiner.training import make_samples, refine_samples
+
+            data = make_samples(obs, T0_cam, T0_cam, models, seed=0)
+            Tr, c, _ = refine_samples(self.net, data)
+            T, conf = Tr.double().numpy(), c.double().numpy()
+        return T, conf, time.perf_counter() - t0
+
+
+def pick_refiner(name: str, checkpoint: Path | None = None) -> LiveRefiner:
+    """The refiner registered as ``name`` for pick sessions; UnknownRefiner lists the valid names."""
+    if name not in PICK_REFINERS:
+        raise UnknownRefiner(name, PICK_REFINERS)
+    return LiveRefiner(name, checkpoint)

@@ -1,0 +1,255 @@
+"""One scene picked until the bin is empty, no candidate passes, or too many failures in a row.
+
+Every pick re-images the bin (the arm parked out of the camera's view), proposes with the detector,
+refines with the chosen refiner, plans (grasps, FCL, IK, OMPL, ruckig) and executes in physics; the
+judge names the outcome. The seed fixes the pile and, through per-pick streams, the sensor noise,
+the detector's segmentation failures and the planner's sampling.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+import os
+
+import numpy as np
+
+from cell import pose_metrics as pm
+from cell.arm import Arm
+from cell.bin import inside_inner_volume, zone_of
+from cell.clutter import SettleParams, settle
+from cell.occupancy import occupancy
+from cell.part_catalog import get_part
+from cell.pick_execution import Motion, PickMotions, T_world_body, body_position, execute_pick
+from cell.se3 import inv_T, transform_points
+from perception.object_model import from_part
+from perception.proposals import DetectorParams, Frame, GTInstance, get_source
+from perception.sensor import MATERIAL_CODES, apply_sensor
+from perception.visibility import visible_fractions
+from planner.collision_scene import CollisionScene, EstimatedPart
+from planner.pick_planner import PickPlanner, PlanCandidate
+from scenarios.bop_export import obj_id
+from scenarios.live_refiner import LiveRefiner
+from scenarios.pick_judge import PickFacts, judge
+from scenarios.refine_data import observation_from_arrays
+from scenarios.scene import Scene, build_scene, sensor_params
+from scenarios.spec import Scenario
+
+PARK_Q_RAD = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
+"""The arm swung to the side away from the tray, out of the camera's view while imaging."""
+TOOLS = {"suction": ("suction",), "jaw": ("jaw",), "auto": ("suction", "jaw")}
+MAX_CONSECUTIVE_FAILURES = 3
+
+
+@dataclasses.dataclass
+class PickRecord:
+    """One pick attempt (the row a campaign stores)."""
+
+    pick_index: int
+    part: str
+    family: str
+    zone: str
+    occupancy: float
+    tool: str
+    success: bool
+    cause: str
+    te_mm: float
+    re_deg: float
+    adds_mm: float
+    coarse_te_mm: float
+    coarse_re_deg: float
+    confidence: float
+    seconds: dict
+    facts: dict
+
+
+def _frame_truth(scene: Scene, bodies: list[int], seg: np.ndarray, k: int) -> tuple[list[GTInstance], list[dict]]:
+    names = {p.body_id: p.name for p in scene.pile.parts}
+    Tw = {b: T_world_body(scene.world, b) for b in bodies}
+    vis = visible_fractions(seg, [(b, get_part(names[b]), Tw[b]) for b in bodies], scene.camera.T_world_cam,
+                            scene.camera.intrinsics)
+    T_cam_world = inv_T(scene.camera.T_world_cam)
+    gts = [GTInstance(obj_id(names[b]), T_cam_world @ Tw[b], seg == b, float(v["visib_fract"]))
+           for b, v in zip(bodies, vis)]
+    return gts, vis
+
+
+def _material_map(scene: Scene, seg: np.ndarray) -> np.ndarray:
+    out = np.where(seg >= 0, MATERIAL_CODES["matte"], -1)
+    for p in scene.pile.parts:
+        out[seg == p.body_id] = MATERIAL_CODES[get_part(p.name).material]
+    return out
+
+
+def _grasp_errors(plan, T_world_est: np.ndarray, T_world_gt: np.ndarray, model) -> tuple[float, float]:
+    """(grasp point error m, approach axis error deg) of the planned grasp on the real part, against
+    the closest symmetric equivalent of the ground truth."""
+    c_part, z_part = plan.grasp.T_part_tcp[:3, 3], plan.grasp.T_part_tcp[:3, 2]
+    p_w, z_w = transform_points(T_world_est, c_part[None])[0], T_world_est[:3, :3] @ z_part
+    best = (np.inf, np.inf)
+    for S in model.symmetries:
+        T = T_world_gt @ S
+        c = transform_points(inv_T(T), p_w[None])[0]
+        z = T[:3, :3].T @ z_w
+        e = (float(np.linalg.norm(c - c_part)), float(np.degrees(np.arccos(np.clip(z @ z_part, -1, 1)))))
+        best = min(best, e)
+    return best
+
+
+def pick_scene(s: Scenario, seed: int, refiner: LiveRefiner, tool: str = "auto", max_picks: int | None = None,
+               on_pick=None, keep_images: bool = False) -> dict:
+    """Pick one scene; returns the JSON-able record (picks, and every candidate at every stage)."""
+    if tool not in TOOLS:
+        raise ValueError(f"unknown tool {tool!r}; available: {', '.join(TOOLS)}")
+    scene = build_scene(s, seed)
+    try:
+        return _pick_loop(scene, s, seed, refiner, tool, max_picks, on_pick, keep_images)
+    finally:
+        scene.close()
+
+
+def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool: str, max_picks, on_pick,
+               keep_images: bool) -> dict:
+    world, spec = scene.world, scene.bin
+    names = {p.body_id: p.name for p in scene.pile.parts}
+    remaining = [p.body_id for p in scene.pile.parts]
+    objs = {obj_id(n): from_part(obj_id(n), get_part(n)) for n in set(names.values())}
+    arm = Arm(world, TOOLS[tool][0])
+    arm.set_q(PARK_Q_RAD)
+    planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
+    det_params = DetectorParams(**dataclasses.asdict(s.detector))
+    detector = get_source("detector")
+    T_world_cam, K = scene.camera.T_world_cam, scene.camera.intrinsics.K
+    record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "picks": [], "frames": [],
+              "escaped": list(scene.pile.escaped)}
+    failures, k = 0, 0
+    avoid: dict[str, np.ndarray] = {}
+    try:
+        while remaining and failures < MAX_CONSECUTIVE_FAILURES and (max_picks is None or k < max_picks):
+            sensor_seq, det_seq, plan_seq = np.random.SeedSequence([seed, k]).spawn(3)
+            sec = {}
+            t0 = time.perf_counter()
+            clean = scene.camera.render()
+            obs = apply_sensor(clean.rgb, clean.depth_m, _material_map(scene, clean.seg), scene.camera.intrinsics,
+                               sensor_params(s), np.random.default_rng(sensor_seq))
+            gts, _ = _frame_truth(scene, remaining, clean.seg, k)
+            sec["render"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            frame = Frame(seed, k, obs.depth_m.astype(float), K, tuple(gts))
+            props = detector(frame, objs, det_params, np.random.default_rng(det_seq))
+            sec["propose"] = time.perf_counter() - t0
+            sobs = observation_from_arrays(obs.depth_m.astype(float), K, obs.confidence, obs.rgb,
+                                           inv_T(T_world_cam), spec.T_world_bin, (spec.inner_length_m, spec.inner_width_m, spec.depth_m))
+            T0 = np.array([p.T_cam_part for p in props]).reshape(-1, 4, 4)
+            Tg = np.array([gts[p.gt_index].T_cam_part for p in props]).reshape(-1, 4, 4)
+            T_ref, conf, sec["refine"] = refiner.refine(sobs, T0, [objs[p.obj_id] for p in props], Tg,
+                                                        np.array([p.score for p in props]))
+            t0 = time.perf_counter()
+            est = [EstimatedPart(i, get_part(objs[p.obj_id].name), T_world_cam @ T_ref[i]) for i, p in enumerate(props)]
+            cscene = CollisionScene(spec, est, None if os.environ.get("NOVOX") else transform_points(T_world_cam, sobs.points_cam))
+            cands = [PlanCandidate(i, e.model, e.T_world_part, float(conf[i])) for i, e in enumerate(est)]
+            plan, checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
+                                        seed=int(plan_seq.generate_state(1)[0]), avoid=avoid)
+            sec["plan"] = time.perf_counter() - t0
+            cand_rows = _candidate_rows(props, gts, objs, T0, T_ref, conf, checks)
+            record["frames"].append({"pick_index": k, "candidates": cand_rows})
+            key = plan.key if plan is not None else (int(np.argmax(conf)) if len(conf) else -1)
+            if key < 0:
+                break  # nothing detected at all: the scene ends without an attempt
+            prop = props[key]
+            body = remaining[prop.gt_index]
+            model = objs[prop.obj_id]
+            rep = None
+            t0 = time.perf_counter()
+            if plan is not None:
+                if arm.tool != plan.tool:  # tool change
+                    world.p.removeBody(arm.body)
+                    arm = Arm(world, plan.tool)
+                mot = lambda j: Motion(j.times_s, j.q_rad, j.qd_rad_s)
+                rep = execute_pick(world, arm, PickMotions(plan.tool, mot(plan.to_pregrasp), mot(plan.approach),
+                                                           mot(plan.lift), mot(plan.transfer), plan.opening_m),
+                                   body, remaining, scene.bodies.bin_id, spec, park_q=PARK_Q_RAD)
+            sec["execute"] = time.perf_counter() - t0
+            facts = _facts(plan, rep, prop, gts[prop.gt_index], model, T_world_cam @ T_ref[key],
+                           T_world_cam @ gts[prop.gt_index].T_cam_part, obs.depth_m, world, spec, body)
+            ok, cause = judge(facts)
+            row = cand_rows[key]
+            p_bin = transform_points(inv_T(spec.T_world_bin), (T_world_cam @ gts[prop.gt_index].T_cam_part)[None, :3, 3])
+            rec = PickRecord(k, model.name, model.family, str(zone_of(spec, p_bin)[0]), _occupancy(scene, remaining),
+                             plan.tool if plan else TOOLS[tool][0], ok, cause, row["refined"]["te_mm"],
+                             row["refined"]["re_deg"], row["refined"]["adds_mm"], row["coarse"]["te_mm"],
+                             row["coarse"]["re_deg"], float(conf[key]), sec, dataclasses.asdict(facts))
+            record["picks"].append(dataclasses.asdict(rec))
+            if on_pick is not None:
+                on_pick(rec, plan, (clean.rgb, T0[key], T_ref[key], model) if keep_images else None)
+            failures = 0 if ok else failures + 1
+            if plan is not None and not ok:
+                avoid[plan.tool] = np.vstack([avoid.get(plan.tool, np.zeros((0, 3))), plan.T_world_tcp[None, :3, 3]])
+            remaining = _tidy(scene, remaining)
+            k += 1
+            if plan is None:
+                break
+    finally:
+        planner.close()
+    return record
+
+
+def _occupancy(scene: Scene, bodies: list[int]) -> float:
+    names = {p.body_id: p.name for p in scene.pile.parts}
+    return float(occupancy(scene.bin, [(get_part(names[b]), T_world_body(scene.world, b)) for b in bodies]))
+
+
+def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, depth_m, world, spec, body) -> PickFacts:
+    visible = gt.mask_visib
+    leak = float((prop.mask & ~visible).sum() / max(prop.mask.sum(), 1)) if prop.mask is not None else 0.0
+    holes = float((depth_m[visible] <= 0).mean()) if visible.any() else 0.0
+    T_cam_est = inv_T(T_world_gt) @ T_world_est  # only relative poses matter for the metrics
+    adds = float(pm.adds(T_cam_est, np.eye(4), model.points_m)[0])
+    re = float(np.degrees(pm.re(T_cam_est, np.eye(4), model.discrete, model.axis)[0]))
+    base = dict(visib_fract=gt.visib_fract, leak_share=leak, hole_share=holes, adds_m=adds, re_deg=re,
+                diameter_m=model.diameter_m)
+    if plan is None:
+        return PickFacts(planned=False, **base)
+    gerr, aerr = _grasp_errors(plan, T_world_est, T_world_gt, model)
+    pos = body_position(world, body)
+    p_bin = transform_points(inv_T(spec.T_world_bin), pos[None])
+    left = not rep.target_in_tray and not bool(inside_inner_volume(spec, p_bin, margin_m=0.02)[0])
+    return PickFacts(planned=True, fault=rep.fault, target_in_tray=rep.target_in_tray, target_left_cell=left,
+                     robot_bin_contact=rep.robot_bin_contact, load_bin_contact=rep.load_bin_contact,
+                     grasp_point_error_m=gerr, axis_error_deg=aerr, tool=plan.tool, grasp_state=rep.grasp_state,
+                     grasped_other=rep.grasped_body >= 0 and rep.grasped_body != body,
+                     grasped_target=rep.grasped_body == body, lost_in=rep.lost_in, **base)
+
+
+def _tidy(scene: Scene, remaining: list[int]) -> list[int]:
+    """Remove parts that are out of the bin (picked into the tray, or lost); let the pile settle again."""
+    world, spec = scene.world, scene.bin
+    keep = []
+    for b in remaining:
+        p_bin = transform_points(inv_T(spec.T_world_bin), body_position(world, b)[None])
+        if bool(inside_inner_volume(spec, p_bin, margin_m=0.02)[0]):
+            keep.append(b)
+        else:
+            world.p.removeBody(b)
+    if keep:
+        settle(world, keep, SettleParams(timeout_s=1.5))
+    return keep
+
+
+def _candidate_rows(props, gts, objs, T0, T_ref, conf, checks) -> list[dict]:
+    """Every candidate of a frame at the coarse, refined and collision-check stages, with its errors."""
+    rows = []
+    for i, p in enumerate(props):
+        m, g = objs[p.obj_id], gts[p.gt_index]
+
+        def err(T):
+            return {"te_mm": float(pm.te(T, g.T_cam_part, m.discrete, m.axis)[0] * 1e3),
+                    "re_deg": float(np.degrees(pm.re(T, g.T_cam_part, m.discrete, m.axis)[0])),
+                    "adds_mm": float(pm.adds(T, g.T_cam_part, m.points_m)[0] * 1e3)}
+        mine = [c for c in checks if c.key == i]
+        rows.append({"key": i, "part": m.name, "obj_id": p.obj_id, "gt_index": p.gt_index, "leaked": bool(p.leaked),
+                     "coarse": {**err(T0[i]), "score": float(p.score)},
+                     "refined": {**err(T_ref[i]), "confidence": float(conf[i])},
+                     "checks": [{"tool": c.tool, "grasp": c.grasp_index, "reason": c.reason,
+                                 "clearance_mm": None if np.isnan(c.clearance_m) else float(c.clearance_m * 1e3)}
+                                for c in mine]})
+    return rows
