@@ -21,7 +21,7 @@ TOOLS = ("suction", "jaw")
 class ToolGeometry:
     """Dimensions of both tools, metres."""
 
-    suction_shaft_length_m: float = 0.16
+    suction_shaft_length_m: float = 0.24
     """Long and thin, so the wrist stays above the rim of a deep bin."""
     suction_shaft_radius_m: float = 0.008
     cup_radius_m: float = 0.010
@@ -33,7 +33,7 @@ class ToolGeometry:
     """Finger box (x, y thickness, z length)."""
     max_opening_m: float = 0.08
     """Largest gap between the fingers."""
-    jaw_extension_m: float = 0.10
+    jaw_extension_m: float = 0.17
     """Rod between the flange and the jaw's palm (same purpose as the long suction shaft)."""
     jaw_extension_radius_m: float = 0.012
 

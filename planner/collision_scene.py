@@ -56,7 +56,8 @@ class CollisionScene:
 
     def __init__(self, spec: BinSpec, parts: list[EstimatedPart], cloud_world_m: np.ndarray | None = None):
         self.spec = spec
-        self.static = [_box_object(h + WALL_PAD_M, c) for h, c in container_boxes_world(spec)]
+        pad = np.array([WALL_PAD_M, WALL_PAD_M, 0.0])  # walls grow sideways; floors stay where the parts lie
+        self.static = [_box_object(h + pad, c) for h, c in container_boxes_world(spec)]
         self.static.append(_box_object(np.array([1.5, 1.5, 0.05]), np.array([0.0, 0.0, TABLE_TOP_M - 0.05])))
         self.parts = {e.key: e for e in parts}
         self.part_objects = {e.key: [convex_object(pc.vertices, pc.faces, e.T_world_part) for pc in e.model.pieces]

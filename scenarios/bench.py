@@ -35,3 +35,33 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
         "step_ms_resting_pile_median": statistics.median(step_ms),
         "resolution_px": [s.camera.width_px, s.camera.height_px],
     }
+
+
+def bench_pick(scenario: str = "dense", picks: int = 10, seed: int = 0, refiner: str = "oracle") -> dict:
+    """Median wall time per pick and per stage over ``picks`` picks (scenes of ``scenario`` from
+    ``seed`` on, as many as needed), picks per minute on this process's one core."""
+    from scenarios.live_refiner import pick_refiner
+    from scenarios.pick_session import pick_scene
+
+    s = load_scenario(scenario)
+    ref = pick_refiner(refiner)
+    rows, scene_s, k = [], [], 0
+    while len(rows) < picks:
+        t0 = time.perf_counter()
+        rec = pick_scene(s, scene_seed(seed, k), ref, "auto", max_picks=picks - len(rows))
+        scene_s.append(time.perf_counter() - t0)
+        rows += rec["picks"]
+        k += 1
+        if not rec["picks"]:
+            break
+    per_pick = [sum(r["seconds"].values()) for r in rows]
+    stages = sorted({st for r in rows for st in r["seconds"]})
+    med = statistics.median(per_pick) if per_pick else float("nan")
+    return {
+        "scenario": s.name, "refiner": refiner, "picks": len(rows), "scenes": k,
+        "pick_s_median": med,
+        "stage_s_median": {st: statistics.median(r["seconds"].get(st, 0.0) for r in rows) for st in stages},
+        "picks_per_minute_one_core": 60.0 / med if per_pick else 0.0,
+        "scene_build_s_median": statistics.median(scene_s) if scene_s else float("nan"),
+        "success_share": sum(r["success"] for r in rows) / max(len(rows), 1),
+    }

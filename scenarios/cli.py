@@ -181,12 +181,57 @@ def cmd_refine(args) -> int:
     return 0
 
 
-def cmd_bench(args) -> int:
-    from scenarios.bench import bench_scene
+def _pick_line(r) -> str:
+    stages = " ".join(f"{k} {v * 1000:.0f}" for k, v in r.seconds.items())
+    return (f"pick {r.pick_index:2d}  {r.part:16s} {r.zone:11s} {r.tool:7s} te {r.te_mm:6.1f} mm re {r.re_deg:5.1f} deg  "
+            f"{'success' if r.success else 'failure':7s} {r.cause or '-':18s} ms: {stages}")
 
-    if args.what != "scene":
-        raise UsageError(f"unknown benchmark {args.what!r}; available: scene")
-    result = bench_scene(args.scenario, repeats=args.repeats, seed=args.seed)
+
+def cmd_pick(args) -> int:
+    from scenarios.live_refiner import pick_refiner
+    from scenarios.pick_images import write_pick_image
+    from scenarios.pick_session import TOOLS, pick_scene
+    from scenarios.spec import load_scenario
+
+    if args.tool not in TOOLS:
+        raise UsageError(f"unknown tool {args.tool!r}; available: {', '.join(TOOLS)}")
+    s = load_scenario(args.scenario)
+    refiner = pick_refiner(args.refiner, args.checkpoint)
+    out = Path(args.out) if args.out else None
+    K = None
+
+    def on_pick(rec, plan, pictures):
+        print(_pick_line(rec), flush=True)
+        if out is not None and plan is not None and pictures is not None:
+            rgb, T0, Tr, model = pictures
+            write_pick_image(out / f"pick_{rec.pick_index:02d}.png", rgb, K, T0, Tr, model.points_m, plan.grasp.T_part_tcp,
+                             f"{rec.part} {rec.tool}: {'success' if rec.success else rec.cause}")
+
+    from scenarios.scene import camera_setup, bin_spec
+
+    K = camera_setup(s, bin_spec(s))[0].K
+    t0 = time.perf_counter()
+    record = pick_scene(s, args.seed, refiner, args.tool, args.max_picks, on_pick, keep_images=out is not None)
+    picks = record["picks"]
+    ok = sum(p["success"] for p in picks)
+    print(f"{s.name} seed {args.seed} refiner {args.refiner}: {ok}/{len(picks)} picks succeeded, "
+          f"{time.perf_counter() - t0:.0f} s")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "pick_record.json").write_text(json.dumps(record, indent=1))
+        print(f"  {out / 'pick_record.json'}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from scenarios.bench import bench_pick, bench_scene
+
+    if args.what == "pick":
+        result = bench_pick(args.scenario, picks=args.picks, seed=args.seed, refiner=args.refiner)
+    elif args.what == "scene":
+        result = bench_scene(args.scenario, repeats=args.repeats, seed=args.seed)
+    else:
+        raise UsageError(f"unknown benchmark {args.what!r}; available: scene, pick")
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -257,10 +302,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_refine)
 
+    p = sub.add_parser("pick", help="pick one scene with a refiner; one line per pick, JSON record with --out")
+    p.add_argument("scenario")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--refiner", default="none", help="none, oracle, or a learned refiner (see 'binpick train')")
+    p.add_argument("--checkpoint", default=None, help="weights for a learned refiner (default: the shipped ones)")
+    p.add_argument("--tool", default="auto", help="suction, jaw or auto")
+    p.add_argument("--max-picks", type=int, default=None)
+    p.add_argument("--out", default=None, help="folder for pick_record.json and pick images")
+    p.set_defaults(func=cmd_pick)
+
     p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
-    p.add_argument("what", choices=["scene"])
+    p.add_argument("what", choices=["scene", "pick"])
     p.add_argument("--scenario", default="dense")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--picks", type=int, default=10, help="bench pick: picks to time")
+    p.add_argument("--refiner", default="oracle", help="bench pick: refiner")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)

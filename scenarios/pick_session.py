@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import os
 
 import numpy as np
 
@@ -80,7 +79,7 @@ def _material_map(scene: Scene, seg: np.ndarray) -> np.ndarray:
     return out
 
 
-def _grasp_errors(plan, T_world_est: np.ndarray, T_world_gt: np.ndarray, model) -> tuple[float, float]:
+def grasp_errors(plan, T_world_est: np.ndarray, T_world_gt: np.ndarray, model) -> tuple[float, float]:
     """(grasp point error m, approach axis error deg) of the planned grasp on the real part, against
     the closest symmetric equivalent of the ground truth."""
     c_part, z_part = plan.grasp.T_part_tcp[:3, 3], plan.grasp.T_part_tcp[:3, 2]
@@ -145,7 +144,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                                                         np.array([p.score for p in props]))
             t0 = time.perf_counter()
             est = [EstimatedPart(i, get_part(objs[p.obj_id].name), T_world_cam @ T_ref[i]) for i, p in enumerate(props)]
-            cscene = CollisionScene(spec, est, None if os.environ.get("NOVOX") else transform_points(T_world_cam, sobs.points_cam))
+            cscene = CollisionScene(spec, est, transform_points(T_world_cam, sobs.points_cam))
             cands = [PlanCandidate(i, e.model, e.T_world_part, float(conf[i])) for i, e in enumerate(est)]
             plan, checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
                                         seed=int(plan_seq.generate_state(1)[0]), avoid=avoid)
@@ -209,7 +208,7 @@ def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, dept
                 diameter_m=model.diameter_m)
     if plan is None:
         return PickFacts(planned=False, **base)
-    gerr, aerr = _grasp_errors(plan, T_world_est, T_world_gt, model)
+    gerr, aerr = grasp_errors(plan, T_world_est, T_world_gt, model)
     pos = body_position(world, body)
     p_bin = transform_points(inv_T(spec.T_world_bin), pos[None])
     left = not rep.target_in_tray and not bool(inside_inner_volume(spec, p_bin, margin_m=0.02)[0])

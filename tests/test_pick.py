@@ -1,0 +1,124 @@
+"""Picking end to end: plan + execute in physics + judge, and the pick session."""
+import json
+
+import numpy as np
+import pytest
+
+from cell.arm import Arm
+from cell.bin import BinSpec, spawn_bin
+from cell.clutter import settle
+from cell.part_body import spawn_part
+from cell.part_catalog import get_part
+from cell.pick_execution import Motion, PickMotions, T_world_body, _check_physics, execute_pick
+from cell.se3 import make_T
+from cell.world import World
+from perception.object_model import from_part
+from planner.collision_scene import CollisionScene, EstimatedPart
+from planner.pick_planner import PickPlanner, PlanCandidate
+from scenarios.pick_judge import CAUSES, PickFacts, judge
+from scenarios.pick_session import PARK_Q_RAD, grasp_errors
+
+
+def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0)):
+    """Pick one part lying alone in the bin, planning on its true pose shifted by ``offset_m``."""
+    spec = BinSpec()
+    with World() as w:
+        bodies = spawn_bin(w, spec)
+        m = get_part(name)
+        body = spawn_part(w, m, make_T(t=[0.42, 0.0, m.extents_m[2] / 2 + 0.002]))
+        settle(w, [body])
+        arm = Arm(w, "suction")
+        arm.set_q(PARK_Q_RAD)
+        T_true = T_world_body(w, body)
+        T_est = make_T(T_true[:3, :3], T_true[:3, 3] + np.asarray(offset_m))
+        planner = PickPlanner(spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
+        try:
+            plan, _ = planner.plan([PlanCandidate(0, m, T_est, 1.0)], CollisionScene(spec, [EstimatedPart(0, m, T_est)]),
+                                   ("suction",), PARK_Q_RAD)
+        finally:
+            planner.close()
+        assert plan is not None
+        mot = lambda j: Motion(j.times_s, j.q_rad, j.qd_rad_s)
+        rep = execute_pick(w, arm, PickMotions("suction", mot(plan.to_pregrasp), mot(plan.approach), mot(plan.lift),
+                                               mot(plan.transfer)), body, [body], bodies.bin_id, spec, park_q=PARK_Q_RAD)
+        gerr, aerr = grasp_errors(plan, T_est, T_true, from_part(1, m))
+        facts = PickFacts(planned=True, fault=rep.fault, target_in_tray=rep.target_in_tray,
+                          robot_bin_contact=rep.robot_bin_contact, load_bin_contact=rep.load_bin_contact,
+                          grasp_point_error_m=gerr, axis_error_deg=aerr, tool="suction", grasp_state=rep.grasp_state,
+                          diameter_m=m.diameter_m, adds_m=float(np.linalg.norm(offset_m)), re_deg=0.0)
+        return rep, judge(facts)
+
+
+def test_lone_suction_pick_succeeds():
+    rep, (ok, cause) = lone_pick("gearbox_housing")
+    assert rep.grasp_state == "sealed" and rep.target_in_tray
+    assert ok and cause == ""
+
+
+def test_suction_pick_offset_onto_an_edge_fails_with_vacuum_leakage():
+    # the housing is 48 x 34 mm: 3 cm off, the cup lands over its edge
+    rep, (ok, cause) = lone_pick("gearbox_housing", offset_m=(0.03, 0.0, 0.0))
+    assert not rep.target_in_tray and rep.grasp_state != "sealed"
+    assert not ok and cause == "vacuum_leakage"
+
+
+def test_judge_gives_exactly_one_cause_in_a_fixed_order():
+    assert judge(PickFacts(planned=True, target_in_tray=True)) == (True, "")
+    assert judge(PickFacts(planned=False)) == (False, "planning_rejection")
+    assert judge(PickFacts(planned=True, fault="body 3 moves at 40 m/s", target_in_tray=True)) == (False, "sim_fault")
+    assert judge(PickFacts(planned=True, robot_bin_contact=True, grasp_state="sealed")) == (False, "wall_contact")
+    wrong = dict(planned=True, grasp_point_error_m=0.02, grasp_state="rim_miss", diameter_m=0.05)
+    assert judge(PickFacts(**wrong, leak_share=0.3)) == (False, "mask_leakage")
+    assert judge(PickFacts(**wrong, adds_m=0.002, re_deg=90.0)) == (False, "symmetry_ambiguity")
+    assert judge(PickFacts(**wrong, adds_m=0.02, hole_share=0.4)) == (False, "depth_holes")
+    assert judge(PickFacts(**wrong, adds_m=0.02, visib_fract=0.4)) == (False, "residual_occlusion")
+    assert judge(PickFacts(**wrong, adds_m=0.02)) == (False, "vacuum_leakage")
+    assert judge(PickFacts(planned=True, tool="jaw", grasp_state="closed", lost_in="lift")) == (False, "gripper_slip")
+    assert judge(PickFacts(planned=True, grasp_state="sealed", grasped_other=True)) == (False, "residual_occlusion")
+
+
+def test_physics_blow_up_is_detected(world):
+    m = get_part("box_housing")
+    body = spawn_part(world, m, make_T(t=[0.0, 0.0, 0.1]))
+    assert _check_physics(world, [body]) == ""
+    world.p.resetBaseVelocity(body, [0.0, 0.0, 40.0])
+    assert "m/s" in _check_physics(world, [body])
+
+
+@pytest.fixture(scope="module")
+def sparse_picks():
+    from scenarios.live_refiner import pick_refiner
+    from scenarios.pick_session import pick_scene
+    from scenarios.spec import load_scenario
+
+    s = load_scenario("sparse")
+    return [pick_scene(s, 1, pick_refiner("oracle"), "auto", max_picks=2) for _ in range(2)]
+
+
+def test_pick_session_records_every_pick_with_one_known_cause(sparse_picks):
+    rec = sparse_picks[0]
+    assert len(rec["picks"]) == 2
+    for p in rec["picks"]:
+        assert p["success"] == (p["cause"] == "")
+        assert p["success"] or p["cause"] in CAUSES
+        assert p["zone"] in ("center", "front_left", "front_right", "rear_left", "rear_right")
+        assert set(p["seconds"]) == {"render", "propose", "refine", "plan", "execute"}
+        assert p["te_mm"] < 1e-6  # oracle
+    for f in rec["frames"]:
+        assert f["candidates"] and all({"coarse", "refined", "checks"} <= set(c) for c in f["candidates"])
+    json.dumps(rec)
+
+
+def test_pick_session_is_deterministic(sparse_picks):
+    a, b = sparse_picks
+    strip = lambda r: [{k: v for k, v in p.items() if k != "seconds"} for p in r["picks"]]
+    assert strip(a) == strip(b)
+
+
+def test_pick_cli_rejects_unknown_refiner_and_tool(capsys):
+    from scenarios.cli import main
+
+    assert main(["pick", "sparse", "--refiner", "nope"]) == 2
+    assert "oracle" in capsys.readouterr().err
+    assert main(["pick", "sparse", "--tool", "hammer"]) == 2
+    assert "suction, jaw, auto" in capsys.readouterr().err

@@ -1,0 +1,121 @@
+"""Grasps, collision model, planning IK, OMPL paths timed with ruckig."""
+import numpy as np
+import pytest
+
+from cell.arm_urdf import ToolGeometry
+from cell.bin import BinSpec
+from cell.part_catalog import get_part
+from cell.part_model import build_part_model
+from cell.part_pieces import box
+from cell.se3 import make_T, rot_x
+from planner.collision_scene import CollisionScene, EstimatedPart, in_collision
+from planner.grasps import part_grasps
+from planner.joint_paths import plan_joint_path
+from planner.robot_model import RobotModel, joint_limits
+from planner.trajectories import JointLimits, time_path
+
+G = ToolGeometry()
+
+
+def down(xyz):
+    return make_T(rot_x(np.pi), xyz)
+
+
+@pytest.fixture(scope="module")
+def suction_robot():
+    r = RobotModel("suction")
+    yield r
+    r.close()
+
+
+def plain_box(extents_mm):
+    e = np.array(extents_mm) / 1000
+    return build_part_model(f"test_box_{'x'.join(map(str, extents_mm))}", "test", "matte", False, box(e), 2700.0,
+                            [], [], (0.5, 0.5, 0.5, 1.0), {"builder": "test_box", "extents": list(e)})
+
+
+def test_suction_grasps_avoid_edges_and_holes():
+    m = get_part("gearbox_housing")
+    grasps = part_grasps(m, "suction")
+    assert grasps
+    r_rim = 0.9 * G.cup_radius_m
+    top = [g for g in grasps if g.T_part_tcp[2, 2] < -0.99]  # cup pointing down onto the top face
+    assert top
+    half = m.mesh.bounds[1, :2]
+    for g in top:  # the whole rim lies on the face: centre at least a rim radius from its edges
+        assert np.all(np.abs(g.T_part_tcp[:2, 3]) <= half - r_rim + 0.0015)
+    # a tube: its end faces are rings narrower than the cup and the bore is a hole, its side is curved
+    assert part_grasps(get_part("sleeve_short"), "suction") == []
+
+
+def test_antipodal_grasps_on_a_box():
+    m = plain_box((40, 30, 20))
+    grasps = part_grasps(m, "jaw")
+    assert len(grasps) > 8
+    # contacts on opposite faces: width = one box dimension (+ PyBullet's collision margin on each side)
+    widths = np.array([g.width_m for g in grasps])
+    assert np.all(np.min(np.abs(widths[:, None] - np.array([0.040, 0.030, 0.020])[None]), axis=1) < 0.003)
+    for g in grasps:  # closing axis along a box axis, approach perpendicular to it
+        y, z = g.T_part_tcp[:3, 1], g.T_part_tcp[:3, 2]
+        assert np.max(np.abs(y)) > 0.99 and abs(y @ z) < 1e-6
+
+
+def test_tool_inside_a_wall_collides_and_above_the_bin_does_not(suction_robot):
+    spec = BinSpec()
+    scene = CollisionScene(spec, [])
+    obstacles = scene.obstacles()
+    wall_x = spec.center_world_m[0] + spec.inner_length_m / 2 + spec.wall_thickness_m / 2
+    suction_robot.place_tool(down([wall_x, 0.0, spec.depth_m - 0.02]))
+    assert in_collision(suction_robot.tool_manager, obstacles)
+    suction_robot.place_tool(down([spec.center_world_m[0], 0.0, spec.depth_m + 0.10]))
+    assert not in_collision(suction_robot.tool_manager, obstacles)
+
+
+def test_tool_touching_an_estimated_part_collides(suction_robot):
+    spec = BinSpec()
+    m = get_part("gearbox_housing")
+    T = make_T(t=[0.42, 0.0, m.extents_m[2] / 2])
+    scene = CollisionScene(spec, [EstimatedPart(0, m, T)])
+    suction_robot.place_tool(down([0.42, 0.0, m.extents_m[2] - 0.005]))
+    assert in_collision(suction_robot.tool_manager, scene.obstacles())
+    assert not in_collision(suction_robot.tool_manager, scene.obstacles(exclude_key=0))
+
+
+def test_planning_ik_round_trip(suction_robot):
+    for xyz in ([0.42, 0.0, 0.05], [0.35, 0.08, 0.12], [0.52, -0.08, 0.02]):
+        T = down(xyz)
+        q = suction_robot.solve_ik(T, q_seed=suction_robot.arm.q())
+        assert q is not None
+        assert np.all(q >= suction_robot.lower_rad - 1e-6) and np.all(q <= suction_robot.upper_rad + 1e-6)
+        T_got = suction_robot.fk_tcp(q)
+        assert np.linalg.norm(T_got[:3, 3] - T[:3, 3]) < 1e-3
+
+
+def test_ompl_path_timed_by_ruckig_is_collision_free_and_within_limits(suction_robot):
+    spec = BinSpec()
+    m = get_part("box_housing")
+    parts = [EstimatedPart(k, m, make_T(t=[0.36 + 0.06 * k, 0.02 * k, m.extents_m[2] / 2])) for k in range(3)]
+    obstacles = CollisionScene(spec, parts).obstacles()
+    robot = suction_robot
+
+    def valid(q):
+        robot.place(q)
+        return not in_collision(robot.manager, obstacles)
+
+    q_start = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
+    q_goal = robot.solve_ik(down([0.40, -0.06, 0.03]), q_seed=q_start)
+    assert q_goal is not None and valid(q_start) and valid(q_goal)
+    lo, hi = joint_limits(robot)
+    path = plan_joint_path(q_start, q_goal, valid, lo, hi, seed=3)
+    assert path is not None
+    assert np.allclose(path[0], q_start) and np.allclose(path[-1], q_goal)
+    limits = JointLimits.xarm6()
+    traj = time_path(path, limits, dt_s=1 / 500)
+    assert all(valid(q) for q in traj.q_rad)
+    assert np.all(np.abs(traj.qd_rad_s) <= limits.velocity_rad_s + 1e-6)
+    acc = np.diff(traj.qd_rad_s, axis=0) / np.diff(traj.times_s)[:, None]
+    assert np.all(np.abs(acc) <= limits.acceleration_rad_s2 * 1.05)
+    assert np.allclose(traj.q_rad[-1], q_goal, atol=1e-6)
+    # same seed, same path
+    again = plan_joint_path(q_start, q_goal, valid, lo, hi, seed=3)
+    assert np.allclose(again, path)
