@@ -66,13 +66,17 @@ class PartModel:
 
     def sample_surface(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """(n, 3) points drawn uniformly on the surface, metres, model frame."""
+        return self.sample_surface_faces(n, rng)[0]
+
+    def sample_surface_faces(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 3) points drawn uniformly on the surface and (n,) the index of the face of each."""
         areas = self.mesh.area_faces
         face = rng.choice(len(areas), size=n, p=areas / areas.sum())
         tri = self.mesh.triangles[face]
         u, v = rng.random(n), rng.random(n)
         flip = u + v > 1
         u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-        return tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0])
+        return tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0]), face
 
 
 def union_of_pieces(pieces: list[trimesh.Trimesh]) -> trimesh.Trimesh:

@@ -122,9 +122,8 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
             return cup.held_body if cup.held_body is not None else -1
         if jaw.opening_m() < 0.002:
             return -1
-        for b in part_bodies:
-            fingers = [len(p.getContactPoints(arm.body, b, linkIndexA=j)) > 0 for j in arm.finger_joints]
-            if all(fingers):
+        for b in part_bodies:  # between the fingers: touched by one and not fallen below the fingertips
+            if any(len(p.getContactPoints(arm.body, b, linkIndexA=j)) > 0 for j in arm.finger_joints):
                 return b
         return -1
 

@@ -32,9 +32,12 @@ TORQUE_ARM_FRACTION = 0.5
 """The cup resists a moment of vacuum force x cup radius x this fraction."""
 FRICTION_COEFF = 0.4
 """Finger-part friction assumed for the antipodal cone (conservative: the cell uses about 0.5-1.2)."""
+SEAL_MARGIN = 0.6
+"""The planner accepts a patch only within this share of the cup's flatness tolerance: the cell's
+own seal test, cast a little differently and after a real approach, must still pass."""
 COLLISION_MARGIN_TOL_M = 0.0025
 """PyBullet's convex shapes carry a collision margin of about 1 mm: rays hit that far outside the mesh."""
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,15 +67,8 @@ def _ray_hits(p, body, starts, ends):
 
 
 def _surface_samples(model: PartModel, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 3) points and outward unit normals, evenly spread over the surface (deterministic)."""
-    rng = np.random.default_rng(seed)
-    areas = model.mesh.area_faces
-    face = rng.choice(len(areas), size=n, p=areas / areas.sum())
-    tri = model.mesh.triangles[face]
-    u, v = rng.random(n), rng.random(n)
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    pts = tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0])
+    """(n, 3) points and outward unit normals, drawn uniformly over the surface (deterministic)."""
+    pts, face = model.sample_surface_faces(n, np.random.default_rng(seed))
     return pts, model.mesh.face_normals[face]
 
 
@@ -108,15 +104,16 @@ def suction_grasps(model: PartModel, p, body, geometry: ToolGeometry, params: Su
     d = (frac * 2 * back) - back
     spread = d.max(axis=1) - d.min(axis=1)
     cos_n = -np.einsum("nkj,nj->nk", hn, R[:, :, 2])
-    ok = (ids == body).all(axis=1) & (spread <= params.flatness_tol_m) & \
-         (cos_n >= np.cos(np.radians(params.normal_tol_deg))).all(axis=1)
+    tol_m = SEAL_MARGIN * params.flatness_tol_m
+    ok = (ids == body).all(axis=1) & (spread <= tol_m) & \
+         (cos_n >= np.cos(np.radians(SEAL_MARGIN * params.normal_tol_deg))).all(axis=1)
     # the cup axis hangs vertical while lifting: the weight acts along it, offset by the COM's
     # distance from the axis line
     lever_m = np.linalg.norm(np.cross(-pts, R[:, :, 2]), axis=1)
     capacity = params.vacuum_force_n * geometry.cup_radius_m * TORQUE_ARM_FRACTION
     moment = model.mass_kg * GRAVITY_M_S2 * lever_m
     ok &= moment <= capacity
-    quality = (1 - spread / params.flatness_tol_m) * 0.5 + (1 - moment / capacity) * 0.5
+    quality = (1 - spread / tol_m) * 0.5 + (1 - moment / capacity) * 0.5
     return [Grasp("suction", make_T(R[i], pts[i]), float(np.clip(quality[i], 0, 1))) for i in np.flatnonzero(ok)]
 
 
