@@ -167,13 +167,15 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 rep = execute_pick(world, arm, PickMotions(plan.tool, mot(plan.to_pregrasp), mot(plan.approach),
                                                            mot(plan.lift), mot(plan.transfer), plan.opening_m),
                                    body, remaining, scene.bodies.bin_id, spec, park_q=PARK_Q_RAD)
-            sec["execute"] = time.perf_counter() - t0
             facts = _facts(plan, rep, prop, gts[prop.gt_index], model, T_world_cam @ T_ref[key],
                            T_world_cam @ gts[prop.gt_index].T_cam_part, obs.depth_m, world, spec, body)
             ok, cause = judge(facts)
+            occupancy_before = _occupancy(scene, remaining)
+            remaining = _tidy(scene, remaining)  # the pile settles again: part of the pick's time
+            sec["execute"] = time.perf_counter() - t0
             row = cand_rows[key]
             p_bin = transform_points(inv_T(spec.T_world_bin), (T_world_cam @ gts[prop.gt_index].T_cam_part)[None, :3, 3])
-            rec = PickRecord(k, model.name, model.family, str(zone_of(spec, p_bin)[0]), _occupancy(scene, remaining),
+            rec = PickRecord(k, model.name, model.family, str(zone_of(spec, p_bin)[0]), occupancy_before,
                              plan.tool if plan else TOOLS[tool][0], ok, cause, row["refined"]["te_mm"],
                              row["refined"]["re_deg"], row["refined"]["adds_mm"], row["coarse"]["te_mm"],
                              row["coarse"]["re_deg"], float(conf[key]), sec, dataclasses.asdict(facts))
@@ -183,7 +185,6 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             failures = 0 if ok else failures + 1
             if plan is not None and not ok:
                 avoid[plan.tool] = np.vstack([avoid.get(plan.tool, np.zeros((0, 3))), plan.T_world_tcp[None, :3, 3]])
-            remaining = _tidy(scene, remaining)
             k += 1
             if plan is None:
                 break
@@ -230,7 +231,10 @@ def _tidy(scene: Scene, remaining: list[int]) -> list[int]:
         else:
             world.p.removeBody(b)
     if keep:
-        settle(world, keep, SettleParams(timeout_s=1.5))
+        try:
+            settle(world, keep, SettleParams(timeout_s=1.5))
+        except FloatingPointError:  # a blow-up (already judged sim_fault): drop what broke, go on
+            keep = [b for b in keep if np.all(np.isfinite(body_position(world, b))) or world.p.removeBody(b)]
     return keep
 
 
