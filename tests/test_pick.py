@@ -74,6 +74,10 @@ def test_judge_gives_exactly_one_cause_in_a_fixed_order():
     assert judge(PickFacts(**wrong, adds_m=0.02, visib_fract=0.4)) == (False, "residual_occlusion")
     assert judge(PickFacts(**wrong, adds_m=0.02)) == (False, "vacuum_leakage")
     assert judge(PickFacts(planned=True, tool="jaw", grasp_state="closed", lost_in="lift")) == (False, "gripper_slip")
+    # dropped on the way to the tray: a slip; thrown out of the pile untouched: a physics fault
+    assert judge(PickFacts(planned=True, grasp_state="sealed", grasped_target=True, lost_in="transfer",
+                           target_left_cell=True)) == (False, "gripper_slip")
+    assert judge(PickFacts(planned=True, grasp_state="rim_miss", target_left_cell=True)) == (False, "sim_fault")
     assert judge(PickFacts(planned=True, grasp_state="sealed", grasped_other=True)) == (False, "residual_occlusion")
 
 
