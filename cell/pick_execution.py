@@ -4,6 +4,8 @@ The motion arrives as plain arrays. Free-space motion to the pre-grasp runs kine
 is teleported; nothing is in contact there, the planner checked it); the approach, the grasp, the
 lift, the transfer while holding and the release are simulated step by step. Contacts of the arm
 with the bin and with other parts, the seal or finger gap, and any loss of the part are recorded.
+Parts far from the target are frozen during the grasp and lift, and the whole pile during the
+transfer and release (nothing touches it then), which keeps a dense pile's step cost down.
 A physics blow-up (non-finite state, a body moving faster than 10 m/s) ends the pick as a fault.
 """
 from __future__ import annotations
@@ -20,6 +22,9 @@ from cell.tools import ParallelJaw, SuctionCup
 
 MAX_SPEED_M_S = 10.0
 RELEASE_SETTLE_S = 0.8
+ACTIVE_RADIUS_M = 0.10
+"""Parts this close to the target are simulated while it is grasped and lifted; the rest of the
+pile is frozen (static) meanwhile: a local disturbance does not reach across the bin in 2 s."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,8 +90,10 @@ def body_position(world, body: int) -> np.ndarray:
 
 
 def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_bodies: list[int],
-                 bin_body: int, spec: BinSpec, park_q: np.ndarray = HOME_Q_RAD) -> ExecutionReport:
-    """Run the pick in ``world``; the arm ends (teleported) at ``park_q``."""
+                 bin_body: int, spec: BinSpec, park_q: np.ndarray = HOME_Q_RAD,
+                 active_radius_m: float = ACTIVE_RADIUS_M) -> ExecutionReport:
+    """Run the pick in ``world``; the arm ends (teleported) at ``park_q``. Parts whose centre is
+    farther than ``active_radius_m`` from the target's stay frozen while it is taken out."""
     rep = ExecutionReport()
     p = world.p
     cup = SuctionCup(arm) if motions.tool == "suction" else None
@@ -141,45 +148,51 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     arm.set_q(motions.to_pregrasp.q_rad[-1])
     rep.seconds["free"] = time.perf_counter() - t0
 
+    centre = body_position(world, target_body)
+    far = [b for b in part_bodies if np.linalg.norm(body_position(world, b) - centre) > active_radius_m]
+    with world.frozen(far):
+        t0 = time.perf_counter()
+        follow(motions.approach, approach_step)
+        if not rep.fault:
+            if cup is not None:
+                rep.grasp_state = cup.activate().reason
+            else:
+                rep.grasp_state = "closed" if jaw.close() > 0.002 else "empty"
+            rep.grasped_body = held()
+        rep.seconds["grasp"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        if not rep.fault:
+            def on_lift():
+                grip_step()
+                watch_approach()
+                b = held()
+                # the walls, not the floor the part was lying on
+                if b >= 0 and any(c[5][2] > spec.T_world_bin[2, 3] + 0.01 for c in p.getContactPoints(b, bin_body)):
+                    rep.load_bin_contact = True
+            follow(motions.lift, on_lift, from_here=True)
+            rep.held_after_lift = held() >= 0 and rep.grasped_body >= 0
+            if rep.grasped_body >= 0 and not rep.held_after_lift:
+                rep.lost_in = "lift"
+        rep.seconds["lift"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
-    follow(motions.approach, approach_step)
-    if not rep.fault:
+    # once the part is out of the bin nothing touches the pile: it is frozen until the release is
+    # over (Bullet's sleeping does not hold: a dense pile's contact jitter wakes it at once)
+    carried = held()
+    with world.frozen([b for b in part_bodies if b != carried]):
+        if not rep.fault and rep.held_after_lift:
+            follow(motions.transfer, grip_step)
+            rep.held_after_transfer = held() >= 0
+            if not rep.held_after_transfer:
+                rep.lost_in = "transfer"
         if cup is not None:
-            seal = cup.activate()
-            rep.grasp_state = seal.reason
+            cup.release()
         else:
-            rep.grasp_state = "closed" if jaw.close() > 0.002 else "empty"
-        rep.grasped_body = held()
-    rep.seconds["grasp"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    if not rep.fault:
-        def on_lift():
-            grip_step()
-            watch_approach()
-            b = held()
-            # the walls, not the floor the part was lying on
-            if b >= 0 and any(c[5][2] > spec.T_world_bin[2, 3] + 0.01 for c in p.getContactPoints(b, bin_body)):
-                rep.load_bin_contact = True
-        follow(motions.lift, on_lift, from_here=True)
-        rep.held_after_lift = held() >= 0 and rep.grasped_body >= 0
-        if rep.grasped_body >= 0 and not rep.held_after_lift:
-            rep.lost_in = "lift"
-    rep.seconds["lift"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    if not rep.fault and rep.held_after_lift:
-        follow(motions.transfer, grip_step)
-        rep.held_after_transfer = held() >= 0
-        if not rep.held_after_transfer:
-            rep.lost_in = "transfer"
-    if cup is not None:
-        cup.release()
-    else:
-        jaw.open(duration_s=0.3)
-    if not rep.fault:
-        world.step(int(RELEASE_SETTLE_S / world.settings.time_step_s))
-        rep.fault = _check_physics(world, part_bodies)
+            jaw.open(duration_s=0.3)
+        if not rep.fault:
+            world.step(int(RELEASE_SETTLE_S / world.settings.time_step_s))
+            rep.fault = _check_physics(world, part_bodies)
     rep.seconds["transfer"] = time.perf_counter() - t0
 
     arm.set_q(park_q)

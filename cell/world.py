@@ -128,3 +128,17 @@ class World:
             linearDamping=s.linear_damping,
             angularDamping=s.angular_damping,
         )
+
+    @contextlib.contextmanager
+    def frozen(self, body_ids):
+        """Make bodies static for the duration (their resting contacts then cost nothing); their
+        mass and inertia are restored and their velocities zeroed afterwards."""
+        saved = {b: self.p.getDynamicsInfo(b, -1)[:3:2] for b in body_ids}
+        for b in saved:
+            self.p.changeDynamics(b, -1, mass=0.0)
+        try:
+            yield
+        finally:
+            for b, (mass, inertia) in saved.items():
+                self.p.changeDynamics(b, -1, mass=mass, localInertiaDiagonal=inertia)
+                self.p.resetBaseVelocity(b, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])

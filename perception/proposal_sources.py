@@ -29,7 +29,10 @@ def _fit_score(residual_m: float, n_points: int) -> float:
 def _from_segments(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
                    rng: np.random.Generator, estimate) -> list[Proposal]:
     out = []
-    for seg in degrade_masks(frame.gt, frame.depth_m, params, rng):
+    segments = degrade_masks(frame.gt, frame.depth_m, params, rng)
+    if params.max_segments > 0:
+        segments = sorted(segments, key=lambda s: -int(s.mask.sum()))[: params.max_segments]
+    for seg in segments:
         t0 = time.perf_counter()
         pts, _ = backproject_K(frame.depth_m, frame.K, seg.mask)
         if len(pts) < params.min_points:

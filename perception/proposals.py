@@ -78,6 +78,9 @@ class DetectorParams:
     """Segments with fewer valid depth points yield no proposal."""
     max_candidates: int = 64
     """Most proposals per image (the paper's 64)."""
+    max_segments: int = 0
+    """Register only this many segments, the largest first (0: all); a picking cell needs the
+    most visible parts, and what is not estimated stays in the cloud as an obstacle."""
 
 
 SourceFn = Callable[..., list[Proposal]]

@@ -40,7 +40,7 @@ class PlanParams:
     max_tilt_deg: float = 45.0
     """Largest angle between the approach axis and straight down."""
     grasps_per_candidate: int = 12
-    candidates: int = 10
+    candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 2
     clearance_cap_m: float = 0.02

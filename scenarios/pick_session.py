@@ -18,7 +18,7 @@ from cell.bin import inside_inner_volume, zone_of
 from cell.clutter import SettleParams, settle
 from cell.occupancy import occupancy
 from cell.part_catalog import get_part
-from cell.pick_execution import Motion, PickMotions, T_world_body, body_position, execute_pick
+from cell.pick_execution import ACTIVE_RADIUS_M, Motion, PickMotions, T_world_body, body_position, execute_pick
 from cell.se3 import inv_T, transform_points
 from perception.object_model import from_part
 from perception.proposals import DetectorParams, Frame, GTInstance, get_source
@@ -37,6 +37,8 @@ PARK_Q_RAD = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
 """The arm swung to the side away from the tray, out of the camera's view while imaging."""
 TOOLS = {"suction": ("suction",), "jaw": ("jaw",), "auto": ("suction", "jaw")}
 MAX_CONSECUTIVE_FAILURES = 3
+PICK_SEGMENTS = 10
+"""Segments the detector registers per pick (the largest); the rest of the cloud is obstacle voxels."""
 
 
 @dataclasses.dataclass
@@ -58,7 +60,10 @@ class PickRecord:
     coarse_re_deg: float
     confidence: float
     seconds: dict
+    """Wall time per stage: render, propose, refine, plan, execute (execute includes re-settling)."""
     facts: dict
+    execute_phases: dict = dataclasses.field(default_factory=dict)
+    """Wall time of the execution phases: free, grasp, lift, transfer (incl. release), settle."""
 
 
 def _frame_truth(scene: Scene, bodies: list[int], seg: np.ndarray, k: int) -> tuple[list[GTInstance], list[dict]]:
@@ -115,7 +120,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     arm = Arm(world, TOOLS[tool][0])
     arm.set_q(PARK_Q_RAD)
     planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
-    det_params = DetectorParams(**dataclasses.asdict(s.detector))
+    det_params = DetectorParams(**dataclasses.asdict(s.detector), max_segments=PICK_SEGMENTS)
     detector = get_source("detector")
     T_world_cam, K = scene.camera.T_world_cam, scene.camera.intrinsics.K
     record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "picks": [], "frames": [],
@@ -171,14 +176,16 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                            T_world_cam @ gts[prop.gt_index].T_cam_part, obs.depth_m, world, spec, body)
             ok, cause = judge(facts)
             occupancy_before = _occupancy(scene, remaining)
-            remaining = _tidy(scene, remaining)  # the pile settles again: part of the pick's time
+            t1 = time.perf_counter()
+            remaining = _tidy(scene, remaining, (T_world_cam @ gts[prop.gt_index].T_cam_part)[:3, 3])
+            phases = {**(rep.seconds if rep is not None else {}), "settle": time.perf_counter() - t1}
             sec["execute"] = time.perf_counter() - t0
             row = cand_rows[key]
             p_bin = transform_points(inv_T(spec.T_world_bin), (T_world_cam @ gts[prop.gt_index].T_cam_part)[None, :3, 3])
             rec = PickRecord(k, model.name, model.family, str(zone_of(spec, p_bin)[0]), occupancy_before,
                              plan.tool if plan else TOOLS[tool][0], ok, cause, row["refined"]["te_mm"],
                              row["refined"]["re_deg"], row["refined"]["adds_mm"], row["coarse"]["te_mm"],
-                             row["coarse"]["re_deg"], float(conf[key]), sec, dataclasses.asdict(facts))
+                             row["coarse"]["re_deg"], float(conf[key]), sec, dataclasses.asdict(facts), phases)
             record["picks"].append(dataclasses.asdict(rec))
             if on_pick is not None:
                 on_pick(rec, plan, (clean.rgb, T0[key], T_ref[key], model) if keep_images else None)
@@ -220,8 +227,9 @@ def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, dept
                      grasped_target=rep.grasped_body == body, lost_in=rep.lost_in, **base)
 
 
-def _tidy(scene: Scene, remaining: list[int]) -> list[int]:
-    """Remove parts that are out of the bin (picked into the tray, or lost); let the pile settle again."""
+def _tidy(scene: Scene, remaining: list[int], centre_m: np.ndarray) -> list[int]:
+    """Remove parts that are out of the bin (picked into the tray, or lost); let the pile settle
+    again around ``centre_m`` (where the part was taken; the rest stays frozen meanwhile)."""
     world, spec = scene.world, scene.bin
     keep = []
     for b in remaining:
@@ -231,8 +239,10 @@ def _tidy(scene: Scene, remaining: list[int]) -> list[int]:
         else:
             world.p.removeBody(b)
     if keep:
+        near = [b for b in keep if np.linalg.norm(body_position(world, b) - centre_m) <= ACTIVE_RADIUS_M]
         try:
-            settle(world, keep, SettleParams(timeout_s=1.5))
+            with world.frozen([b for b in keep if b not in near]):
+                settle(world, near, SettleParams(timeout_s=0.6))
         except FloatingPointError:  # a blow-up (already judged sim_fault): drop what broke, go on
             keep = [b for b in keep if np.all(np.isfinite(body_position(world, b))) or world.p.removeBody(b)]
     return keep
