@@ -201,8 +201,10 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
 
 
 def _occupancy(scene: Scene, bodies: list[int]) -> float:
+    """Floor occupancy of the parts still in the bin, [0, 1]."""
     names = {p.body_id: p.name for p in scene.pile.parts}
-    return float(occupancy(scene.bin, [(get_part(names[b]), T_world_body(scene.world, b)) for b in bodies]))
+    T_bin_world = inv_T(scene.bin.T_world_bin)
+    return float(occupancy(scene.bin, [(get_part(names[b]), T_bin_world @ T_world_body(scene.world, b)) for b in bodies]))
 
 
 def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, depth_m, world, spec, body) -> PickFacts:

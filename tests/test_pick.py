@@ -108,6 +108,7 @@ def test_pick_session_records_every_pick_with_one_known_cause(sparse_picks):
         assert p["zone"] in ("center", "front_left", "front_right", "rear_left", "rear_right")
         assert set(p["seconds"]) == {"render", "propose", "refine", "plan", "execute"}
         assert p["te_mm"] < 1e-6  # oracle
+    assert 0.1 < rec["picks"][0]["occupancy"] < 0.5  # sparse: 12 parts cover about a fifth of the floor
     for f in rec["frames"]:
         assert f["candidates"] and all({"coarse", "refined", "checks"} <= set(c) for c in f["candidates"])
     json.dumps(rec)
@@ -115,7 +116,7 @@ def test_pick_session_records_every_pick_with_one_known_cause(sparse_picks):
 
 def test_pick_session_is_deterministic(sparse_picks):
     a, b = sparse_picks
-    strip = lambda r: [{k: v for k, v in p.items() if k != "seconds"} for p in r["picks"]]
+    strip = lambda r: [{k: v for k, v in p.items() if k not in ("seconds", "execute_phases")} for p in r["picks"]]
     assert strip(a) == strip(b)
 
 
