@@ -223,6 +223,39 @@ def cmd_pick(args) -> int:
     return 0
 
 
+def _campaign(args, refiners: list[str]) -> int:
+    from scenarios.campaign import CampaignSpec, run_campaign, summary_rows
+    from scenarios.pick_session import TOOLS
+
+    if args.tool not in TOOLS:
+        raise UsageError(f"unknown tool {args.tool!r}; available: {', '.join(TOOLS)}")
+    if args.scenes < 1 or args.workers < 1:
+        raise UsageError("--scenes and --workers must be at least 1")
+    spec = CampaignSpec(args.scenario, tuple(refiners), args.scenes, args.seed, args.tool, args.max_picks)
+    bar = _progress(args.scenes * len(refiners), "scene")
+    store = run_campaign(spec, Path(args.out), workers=args.workers, progress=bar)
+    bar.close()
+    rows = summary_rows(store.picks())
+    store.close()
+    print(f"{'refiner':24s} {'scenes':>6s} {'picks':>6s} {'success':>8s} {'te mm':>7s} {'re deg':>7s}  failure causes")
+    for r in rows:
+        print(f"{r['refiner']:24s} {r['scenes']:6d} {r['picks']:6d} {r['success']:8.1%} {r['te_mm_median']:7.2f} "
+              f"{r['re_deg_median']:7.2f}  {r['causes']}")
+    print(f"  {Path(args.out) / 'campaign.sqlite'}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    return _campaign(args, [args.refiner])
+
+
+def cmd_compare(args) -> int:
+    refiners = [r.strip() for r in args.refiners.split(",") if r.strip()]
+    if len(set(refiners)) != len(refiners) or not refiners:
+        raise UsageError(f"--refiners needs distinct names, got {args.refiners!r}")
+    return _campaign(args, refiners)
+
+
 def cmd_bench(args) -> int:
     from scenarios.bench import bench_pick, bench_scene
 
@@ -312,6 +345,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="folder for pick_record.json and pick images")
     p.set_defaults(func=cmd_pick)
 
+    for name, helptext in (("run", "a pick campaign over N scenes with one refiner, stored in OUT/campaign.sqlite"),
+                           ("compare", "the same scenes picked with several refiners (paired), one store")):
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("scenario")
+        if name == "run":
+            p.add_argument("--refiner", default="none")
+        else:
+            p.add_argument("--refiners", required=True, help="comma-separated, e.g. none,oracle")
+        p.add_argument("--scenes", type=int, default=10)
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--out", required=True)
+        p.add_argument("--workers", type=int, default=1)
+        p.add_argument("--tool", default="auto")
+        p.add_argument("--max-picks", type=int, default=None, help="per scene")
+        p.set_defaults(func=cmd_run if name == "run" else cmd_compare)
+
     p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
     p.add_argument("what", choices=["scene", "pick"])
     p.add_argument("--scenario", default="dense")
@@ -339,10 +388,11 @@ def main(argv: list[str] | None = None) -> int:
         from refiner.registry import UnknownRefiner
         from scenarios.bop_read import DatasetError
         from scenarios.bop_results import ResultsError
+        from scenarios.run_store import StoreError
         from scenarios.spec import ScenarioError
 
         if isinstance(e, (ScenarioError, UnknownPart, UnknownSource, UnknownRefiner, CheckpointError,
-                          DatasetError, ResultsError, FileNotFoundError)):
+                          DatasetError, ResultsError, StoreError, FileNotFoundError)):
             print(f"binpick: error: {e}", file=sys.stderr)
             return 2
         raise

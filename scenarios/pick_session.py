@@ -64,6 +64,8 @@ class PickRecord:
     facts: dict
     execute_phases: dict = dataclasses.field(default_factory=dict)
     """Wall time of the execution phases: free, grasp, lift, transfer (incl. release), settle."""
+    candidate: int = -1
+    """Index into the frame's candidates of the one picked (or rejected)."""
 
 
 def _frame_truth(scene: Scene, bodies: list[int], seg: np.ndarray, k: int) -> tuple[list[GTInstance], list[dict]]:
@@ -123,7 +125,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     det_params = DetectorParams(**dataclasses.asdict(s.detector), max_segments=PICK_SEGMENTS)
     detector = get_source("detector")
     T_world_cam, K = scene.camera.T_world_cam, scene.camera.intrinsics.K
-    record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "picks": [], "frames": [],
+    record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "parts": len(remaining),
+              "picks": [], "frames": [],
               "escaped": list(scene.pile.escaped)}
     failures, k = 0, 0
     avoid: dict[str, np.ndarray] = {}
@@ -185,7 +188,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             rec = PickRecord(k, model.name, model.family, str(zone_of(spec, p_bin)[0]), occupancy_before,
                              plan.tool if plan else TOOLS[tool][0], ok, cause, row["refined"]["te_mm"],
                              row["refined"]["re_deg"], row["refined"]["adds_mm"], row["coarse"]["te_mm"],
-                             row["coarse"]["re_deg"], float(conf[key]), sec, dataclasses.asdict(facts), phases)
+                             row["coarse"]["re_deg"], float(conf[key]), sec, dataclasses.asdict(facts), phases, int(key))
             record["picks"].append(dataclasses.asdict(rec))
             if on_pick is not None:
                 on_pick(rec, plan, (clean.rgb, T0[key], T_ref[key], model) if keep_images else None)

@@ -1,0 +1,111 @@
+"""Campaigns: determinism across worker counts, resume after SIGKILL, store safety."""
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pytest
+
+from scenarios.campaign import CampaignSpec, run_campaign
+from scenarios.cli import main
+from scenarios.run_store import RunStore, StoreError
+
+TINY = """
+name = "tiny"
+description = "three parts, for campaign tests"
+[bin]
+inner_length_mm = 320
+inner_width_mm = 240
+depth_mm = 200
+[parts]
+mix = ["gearbox_housing", "box_housing", "stepped_block"]
+count = 3
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scn") / "tiny.toml"
+    path.write_text(TINY)
+    return str(path)
+
+
+def picks_of(out):
+    store = RunStore(out, create=False)
+    try:
+        return [{k: v for k, v in p.items() if not k.endswith("_s")} for p in store.picks()]
+    finally:
+        store.close()
+
+
+@pytest.fixture(scope="module")
+def serial_run(tiny, tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial")
+    run_campaign(CampaignSpec(tiny, ("oracle",), 2, 7, max_picks=2), out, workers=1).close()
+    return out
+
+
+def test_one_and_two_workers_give_identical_picks(tiny, serial_run, tmp_path):
+    run_campaign(CampaignSpec(tiny, ("oracle",), 2, 7, max_picks=2), tmp_path, workers=2).close()
+    a, b = picks_of(serial_run), picks_of(tmp_path)
+    assert len(a) == 4 and a == b
+
+
+def test_rerun_skips_finished_scenes_and_writes_nothing_twice(tiny, serial_run):
+    before = picks_of(serial_run)
+    run_campaign(CampaignSpec(tiny, ("oracle",), 2, 7, max_picks=2), serial_run).close()
+    assert picks_of(serial_run) == before
+
+
+def test_resume_after_sigkill_gives_the_same_picks(tiny, serial_run, tmp_path):
+    cmd = [sys.executable, "-m", "scenarios.cli", "run", tiny, "--refiner", "oracle", "--scenes", "2", "--seed", "7",
+           "--max-picks", "2", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
+    db = tmp_path / "campaign.sqlite"
+    deadline = time.time() + 120
+    while time.time() < deadline:  # kill as soon as the first scene is committed, mid-way through the second
+        if db.exists():
+            try:
+                with sqlite3.connect(db) as c:
+                    if c.execute("SELECT COUNT(*) FROM scenes").fetchone()[0] >= 1:
+                        break
+            except sqlite3.OperationalError:
+                pass
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with sqlite3.connect(db) as c:
+        assert c.execute("SELECT COUNT(*) FROM scenes").fetchone()[0] == 1
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    assert picks_of(tmp_path) == picks_of(serial_run)
+
+
+def test_a_different_command_on_a_store_is_refused_and_the_store_kept(tiny, serial_run, capsys):
+    before = picks_of(serial_run)
+    assert main(["run", tiny, "--refiner", "oracle", "--scenes", "3", "--seed", "7", "--max-picks", "2",
+                 "--out", str(serial_run)]) == 2
+    assert "scenes" in capsys.readouterr().err
+    assert picks_of(serial_run) == before
+
+
+def test_foreign_or_missing_store_is_refused(tmp_path):
+    with pytest.raises(StoreError, match="no run store"):
+        RunStore(tmp_path / "nothing", create=False)
+    bad = tmp_path / "foreign"
+    bad.mkdir()
+    with sqlite3.connect(bad / "campaign.sqlite") as c:
+        c.execute("CREATE TABLE other (x)")
+    with pytest.raises(StoreError, match="not a binpick run store"):
+        RunStore(bad)
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "campaign.sqlite").write_bytes(b"not sqlite at all" * 100)
+    with pytest.raises(StoreError):
+        RunStore(tmp_path / "junk")
+
+
+def test_unknown_refiner_is_refused_before_any_work(tiny, tmp_path, capsys):
+    assert main(["run", tiny, "--refiner", "nope", "--scenes", "1", "--out", str(tmp_path / "x")]) == 2
+    assert "unknown refiner" in capsys.readouterr().err
+    assert not (tmp_path / "x" / "campaign.sqlite").exists()
