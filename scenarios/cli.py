@@ -256,6 +256,14 @@ def cmd_compare(args) -> int:
     return _campaign(args, refiners)
 
 
+def cmd_report(args) -> int:
+    from reports.report import build_report
+
+    index = build_report(Path(args.dir))
+    print(index)
+    return 0
+
+
 def cmd_bench(args) -> int:
     from scenarios.bench import bench_pick, bench_scene
 
@@ -360,6 +368,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--tool", default="auto")
         p.add_argument("--max-picks", type=int, default=None, help="per scene")
         p.set_defaults(func=cmd_run if name == "run" else cmd_compare)
+
+    p = sub.add_parser("report", help="build DIR/report/index.html, figures and summary.json from a campaign store")
+    p.add_argument("dir")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
     p.add_argument("what", choices=["scene", "pick"])

@@ -109,3 +109,38 @@ def test_unknown_refiner_is_refused_before_any_work(tiny, tmp_path, capsys):
     assert main(["run", tiny, "--refiner", "nope", "--scenes", "1", "--out", str(tmp_path / "x")]) == 2
     assert "unknown refiner" in capsys.readouterr().err
     assert not (tmp_path / "x" / "campaign.sqlite").exists()
+
+
+def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
+    import json
+
+    from reports.report import build_report, wilson_interval
+
+    index = build_report(serial_run)
+    rep = index.parent
+    page = index.read_text()
+    for img in ("pick_success.png", "heat_oracle.png"):
+        assert (rep / img).stat().st_size > 0 and img in page
+    summary = json.loads((rep / "summary.json").read_text())
+    picks = picks_of(serial_run)
+    s = summary["refiners"]["oracle"]
+    ok = sum(p["success"] for p in picks)
+    assert s["picks"] == len(picks) and s["successes"] == ok
+    assert s["pick_success_ci95"] == list(wilson_interval(ok, len(picks)))
+    assert sum(s["failure_causes"].values()) == len(picks) - ok
+    cells = sum(c["picks"] for z in s["failure_heat_map"].values() for c in z.values())
+    assert cells == len(picks)
+    assert summary["config"]["refiners"] == ["oracle"]
+
+
+def test_wilson_interval_known_values():
+    from reports.report import wilson_interval
+
+    lo, hi = wilson_interval(8, 10)
+    assert abs(lo - 0.490) < 1e-3 and abs(hi - 0.943) < 1e-3
+    assert wilson_interval(0, 10)[0] == 0.0
+
+
+def test_report_of_a_missing_store_exits_2(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "none")]) == 2
+    assert "no run store" in capsys.readouterr().err

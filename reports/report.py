@@ -1,0 +1,129 @@
+"""``binpick report DIR``: the campaign's numbers and figures from its run store only.
+
+Writes ``DIR/report/index.html`` (one page), its PNG figures, and ``DIR/report/summary.json`` with
+every number shown, keyed by refiner.
+"""
+from __future__ import annotations
+
+import html
+import json
+import math
+import statistics
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from cell.bin import ZONES
+from reports.figures import bar_chart, heat_map
+from scenarios.pick_judge import CAUSES
+from scenarios.run_store import RunStore
+
+OCCUPANCY_BINS = (0.0, 0.3, 0.5, 0.7, 0.9, 1.01)
+OCCUPANCY_LABELS = ("<30%", "30-50%", "50-70%", "70-90%", ">90%")
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success share."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def _median(xs) -> float:
+    xs = [x for x in xs if x is not None and not math.isnan(x)]
+    return float(statistics.median(xs)) if xs else float("nan")
+
+
+def refiner_summary(picks: list[dict], refined: list[tuple]) -> dict:
+    """Every reported number of one refiner, from its picks and its refined candidates (te, re, ADD-S)."""
+    n, ok = len(picks), sum(p["success"] for p in picks)
+    lo, hi = wilson_interval(ok, n)
+    fails = Counter(p["cause"] for p in picks if not p["success"])
+    heat = {}
+    for z in ZONES:
+        heat[z] = {}
+        for k, label in enumerate(OCCUPANCY_LABELS):
+            cell = [p for p in picks if p["zone"] == z and OCCUPANCY_BINS[k] <= p["occupancy"] < OCCUPANCY_BINS[k + 1]]
+            heat[z][label] = {"picks": len(cell),
+                              "failure_rate": (sum(not p["success"] for p in cell) / len(cell)) if cell else None}
+    calib = []
+    for k in range(10):
+        b = [p for p in picks if k / 10 <= min(p["confidence"], 0.999999) < (k + 1) / 10]
+        calib.append({"confidence_bin": [k / 10, (k + 1) / 10], "picks": len(b),
+                      "success": (sum(p["success"] for p in b) / len(b)) if b else None})
+    families = sorted({p["family"] for p in picks})
+    return {
+        "picks": n, "successes": ok, "pick_success": ok / n if n else float("nan"), "pick_success_ci95": [lo, hi],
+        "refined_candidates": len(refined),
+        "te_mm_median": _median(r[0] for r in refined), "re_deg_median": _median(r[1] for r in refined),
+        "adds_mm_median": _median(r[2] for r in refined),
+        "refine_ms_median": _median((p["refine_s"] or 0.0) * 1e3 for p in picks),
+        "failure_causes": {c: fails.get(c, 0) for c in CAUSES},
+        "failure_heat_map": heat,
+        "confidence_calibration": calib,
+        "success_by_family": {f: sum(p["success"] for p in picks if p["family"] == f) /
+                              max(1, sum(p["family"] == f for p in picks)) for f in families},
+    }
+
+
+def build_report(out_dir: Path) -> Path:
+    """Build ``out_dir/report`` from ``out_dir/campaign.sqlite``; returns the index.html path."""
+    store = RunStore(out_dir, create=False)
+    try:
+        config, picks = store.config() or {}, store.picks()
+        refined = store.db.execute("SELECT refiner, te_mm, re_deg, adds_mm FROM candidates WHERE stage='refined' "
+                                   "ORDER BY refiner, scene_id, pick_index, key").fetchall()
+    finally:
+        store.close()
+    rep = Path(out_dir) / "report"
+    rep.mkdir(parents=True, exist_ok=True)
+    refiners = sorted({p["refiner"] for p in picks})
+    summary = {"config": config, "refiners": {}}
+    figures = []
+    for r in refiners:
+        s = refiner_summary([p for p in picks if p["refiner"] == r], [x[1:] for x in refined if x[0] == r])
+        summary["refiners"][r] = s
+        vals = np.array([[np.nan if s["failure_heat_map"][z][o]["failure_rate"] is None else s["failure_heat_map"][z][o]["failure_rate"]
+                          for o in OCCUPANCY_LABELS] for z in ZONES], float)
+        counts = np.array([[s["failure_heat_map"][z][o]["picks"] for o in OCCUPANCY_LABELS] for z in ZONES])
+        figures.append(heat_map(rep / f"heat_{r}.png", vals, counts, list(ZONES), list(OCCUPANCY_LABELS),
+                                f"{r}: failure rate by zone x occupancy"))
+        causes = sorted(((n, c) for c, n in s["failure_causes"].items() if n), reverse=True)
+        if causes:
+            figures.append(bar_chart(rep / f"causes_{r}.png", [c for _, c in causes], [n for n, _ in causes],
+                                     f"{r}: failure causes"))
+    if refiners:
+        S = summary["refiners"]
+        figures.insert(0, bar_chart(rep / "pick_success.png", refiners, [100 * S[r]["pick_success"] for r in refiners],
+                                    "pick success (%), 95 % CI", "{:.0f} %",
+                                    [100 * S[r]["pick_success_ci95"][0] for r in refiners],
+                                    [100 * S[r]["pick_success_ci95"][1] for r in refiners]))
+    (rep / "summary.json").write_text(json.dumps(summary, indent=1))
+    index = rep / "index.html"
+    index.write_text(_page(summary, refiners, figures))
+    return index
+
+
+def _page(summary: dict, refiners: list[str], figures: list[Path]) -> str:
+    S = summary["refiners"]
+    head = "<tr><th>refiner</th><th>te median (mm)</th><th>re median (deg)</th><th>ADD-S median (mm)</th>" \
+           "<th>pick success [95 % CI]</th><th>picks</th><th>refine latency median (ms)</th></tr>"
+    rows = "".join(
+        f"<tr><td>{html.escape(r)}</td><td>{S[r]['te_mm_median']:.2f}</td><td>{S[r]['re_deg_median']:.2f}</td>"
+        f"<td>{S[r]['adds_mm_median']:.2f}</td><td>{S[r]['pick_success']:.1%} [{S[r]['pick_success_ci95'][0]:.1%}, "
+        f"{S[r]['pick_success_ci95'][1]:.1%}]</td><td>{S[r]['picks']}</td><td>{S[r]['refine_ms_median']:.1f}</td></tr>"
+        for r in refiners)
+    imgs = "".join(f'<figure><img src="{f.name}" alt="{html.escape(f.stem)}"></figure>' for f in figures)
+    cfg = html.escape(json.dumps(summary["config"], sort_keys=True))
+    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>binpick campaign report</title>"
+            "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
+            "td,th{border:1px solid #bbb;padding:4px 8px;text-align:right}figure{display:inline-block;margin:8px}"
+            "</style></head><body><h1>binpick campaign report</h1>"
+            f"<p><code>{cfg}</code></p><h2>Table 1: refiners compared</h2><table>{head}{rows}</table>"
+            "<p>te / re / ADD-S over every refined candidate; pick success over every pick attempt (one cause per "
+            f"failure, see the README).</p><h2>Figures</h2>{imgs}<p>Numbers: summary.json.</p></body></html>")
