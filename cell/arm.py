@@ -59,7 +59,9 @@ class Arm:
             # own group, so that sensing rays (mask SCENE_GROUP) pass through the arm and its tool
             p.setCollisionFilterGroupMask(self.body, j, ARM_GROUP, 0xFFFF)
         for j in self.finger_joints:
-            p.changeDynamics(self.body, j, lateralFriction=1.2, spinningFriction=0.01)
+            # friction anchors keep a pinched part from creeping out of the fingers (PyBullet's
+            # friction otherwise lets thin parts slip at any grip force)
+            p.changeDynamics(self.body, j, lateralFriction=1.2, spinningFriction=0.01, frictionAnchor=1)
         self.set_q(HOME_Q_RAD)
 
     # -- state ----------------------------------------------------------------------------------

@@ -145,6 +145,8 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     t0 = time.perf_counter()
     if jaw is not None:
         jaw.set_opening(motions.opening_m)
+        for b in part_bodies:  # the other half of the fingers' friction anchors (see Arm)
+            p.changeDynamics(b, -1, frictionAnchor=1)
     arm.set_q(motions.to_pregrasp.q_rad[-1])
     rep.seconds["free"] = time.perf_counter() - t0
 

@@ -37,7 +37,7 @@ SEAL_MARGIN = 0.6
 own seal test, cast a little differently and after a real approach, must still pass."""
 COLLISION_MARGIN_TOL_M = 0.0025
 """PyBullet's convex shapes carry a collision margin of about 1 mm: rays hit that far outside the mesh."""
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,9 +118,10 @@ def suction_grasps(model: PartModel, p, body, geometry: ToolGeometry, params: Su
 
 
 def jaw_grasps(model: PartModel, p, body, geometry: ToolGeometry, n_samples: int = 400,
-               approaches: int = 8) -> list[Grasp]:
+               approaches: int = 1) -> list[Grasp]:
     """Antipodal pairs on the outermost surfaces along a closing line, within the jaw stroke and the
-    friction cone, each with ``approaches`` approach directions about the closing axis."""
+    friction cone, each with ``approaches`` approach directions about the closing axis (the planner
+    turns the approach about that axis to suit the part's pose: see :func:`jaw_approaches`)."""
     pts, nrm = _surface_samples(model, n_samples, seed=2)
     reach = geometry.max_opening_m + 0.02
     # the near contact must be the outermost surface on its side, the far contact on the other
@@ -178,7 +179,7 @@ def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeomet
         if tool == "suction":
             grasps = _dedupe(suction_grasps(model, world.p, body, geometry, SuctionParams()), 0.004, 64)
         else:
-            grasps = _dedupe(jaw_grasps(model, world.p, body, geometry), 0.003, 96)
+            grasps = _dedupe(jaw_grasps(model, world.p, body, geometry), 0.003, 48)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, T=np.array([g.T_part_tcp for g in grasps]).reshape(-1, 4, 4),
              quality=np.array([g.quality for g in grasps]), width=np.array([g.width_m for g in grasps]))
@@ -189,3 +190,18 @@ def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeomet
 def grasp_points_m(grasps: list[Grasp]) -> np.ndarray:
     """(G, 3) TCP positions of grasps in the part frame."""
     return np.array([g.T_part_tcp[:3, 3] for g in grasps]).reshape(-1, 3)
+
+
+def jaw_approaches(T_world_tcp: np.ndarray, offsets_deg=(0.0, 25.0, -25.0)) -> list[np.ndarray]:
+    """A jaw grasp turned about its closing axis (y) so that it approaches as close to straight down
+    as the axis allows, and turned by ``offsets_deg`` from there; [] if the closing axis is vertical."""
+    y = T_world_tcp[:3, 1]
+    z = np.array([0.0, 0.0, -1.0]) + y[2] * y  # world down, minus its component along y
+    if np.linalg.norm(z) < 0.2:
+        return []
+    z /= np.linalg.norm(z)
+    out = []
+    for a in np.radians(offsets_deg):
+        za = np.cos(a) * z + np.sin(a) * np.cross(y, z)
+        out.append(make_T(np.column_stack([np.cross(y, za), y, za]), T_world_tcp[:3, 3]))
+    return out

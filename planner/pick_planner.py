@@ -20,7 +20,7 @@ from cell.arm_urdf import ToolGeometry
 from cell.part_model import PartModel
 from cell.se3 import inv_T, make_T, rot_x, rot_z
 from planner.collision_scene import CollisionScene, clearance_m, in_collision
-from planner.grasps import Grasp, part_grasps
+from planner.grasps import Grasp, jaw_approaches, part_grasps
 from planner.joint_paths import plan_joint_path
 from planner.robot_model import RobotModel, joint_limits
 from planner.trajectories import JointLimits, JointTrajectory, time_line, time_path
@@ -42,7 +42,7 @@ class PlanParams:
     grasps_per_candidate: int = 12
     candidates: int = 64
     full_plans: int = 12
-    full_plans_per_candidate: int = 2
+    full_plans_per_candidate: int = 4
     clearance_cap_m: float = 0.02
     w_conf: float = 0.3
     w_quality: float = 0.2
@@ -57,6 +57,8 @@ class PlanParams:
     path_time_s: float = 1.0
     release_above_m: float = 0.05
     """Release with the part's lowest point this high above the tray floor."""
+    carry_limit_scale: float = 0.5
+    """The transfer, carrying the part, runs at this share of the joint limits (less slip)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,12 +157,12 @@ class PickPlanner:
         grasps = part_grasps(cand.model, tool, self.geometry)
         placed = []
         for i, g in enumerate(grasps):
-            T = cand.T_world_part @ g.T_part_tcp
-            if -T[2, 2] < cos_tilt:
+            T0 = cand.T_world_part @ g.T_part_tcp
+            if avoid_m is not None and len(avoid_m) and np.min(np.linalg.norm(avoid_m - T0[:3, 3], axis=1)) < AVOID_RADIUS_M:
                 continue
-            if avoid_m is not None and len(avoid_m) and np.min(np.linalg.norm(avoid_m - T[:3, 3], axis=1)) < AVOID_RADIUS_M:
-                continue
-            placed.append((g.quality * (-T[2, 2]), i, g, _yaw_to_world_x(T) if tool == "suction" else T))
+            for T in ([_yaw_to_world_x(T0)] if tool == "suction" else jaw_approaches(T0)):
+                if -T[2, 2] >= cos_tilt:
+                    placed.append((g.quality * (-T[2, 2]), i, g, T))
         placed.sort(key=lambda x: -x[0])
         for _, i, g, T in placed[: P.grasps_per_candidate]:
             opening = min(g.width_m + 0.02, self.geometry.max_opening_m) if tool == "jaw" else 0.0
@@ -271,7 +273,10 @@ class PickPlanner:
         timings["paths_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         to_pre = time_path(path, self.limits)
-        transfer = time_path(transfer_path, self.limits)
+        L = self.limits
+        carry = JointLimits(L.velocity_rad_s * P.carry_limit_scale, L.acceleration_rad_s2 * P.carry_limit_scale,
+                            L.jerk_rad_s3 * P.carry_limit_scale)
+        transfer = time_path(transfer_path, carry)
         timings["time_s"] = time.perf_counter() - t2
         return PickPlan(cand.key, tool, g, T, to_pre, approach, lift, transfer, opening, float("nan"),
                         float("nan"), timings), "ok"
