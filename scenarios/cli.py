@@ -256,6 +256,28 @@ def cmd_compare(args) -> int:
     return _campaign(args, refiners)
 
 
+def cmd_export(args) -> int:
+    from scenarios.export import export_store
+
+    for path in export_store(Path(args.dir), args.format):
+        print(path)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from reports.report import build_report
+    from scenarios.live_refiner import available_refiners
+
+    refiners = [r for r in ("none", "oracle", "icp", "mlp", "waveletkan") if r in available_refiners()]
+    print(f"demo: comparing {', '.join(refiners)} on {args.scenes} scenes of '{args.scenario}' "
+          f"({args.workers} workers); learned refiners join once their weights are shipped")
+    args.refiners = ",".join(refiners)
+    args.tool, args.max_picks = "auto", None
+    _campaign(args, refiners)
+    print(build_report(Path(args.out)))
+    return 0
+
+
 def cmd_report(args) -> int:
     from reports.report import build_report
 
@@ -368,6 +390,19 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--tool", default="auto")
         p.add_argument("--max-picks", type=int, default=None, help="per scene")
         p.set_defaults(func=cmd_run if name == "run" else cmd_compare)
+
+    p = sub.add_parser("demo", help="the main job on defaults: a short refiner comparison and its report")
+    p.add_argument("--scenario", default="sparse")
+    p.add_argument("--scenes", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", default="out/demo")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("export", help="write a campaign store's tables as CSV (or Parquet with pyarrow)")
+    p.add_argument("dir")
+    p.add_argument("--format", default="csv", help="csv or parquet")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("report", help="build DIR/report/index.html, figures and summary.json from a campaign store")
     p.add_argument("dir")

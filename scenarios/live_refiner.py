@@ -56,3 +56,8 @@ def pick_refiner(name: str, checkpoint: Path | None = None) -> LiveRefiner:
     if name not in PICK_REFINERS:
         raise UnknownRefiner(name, PICK_REFINERS)
     return LiveRefiner(name, checkpoint)
+
+
+def available_refiners() -> list[str]:
+    """Names usable right now: ``none``, ``oracle`` and every learned refiner with shipped weights."""
+    return ["none", "oracle"] + [n for n in LEARNED if (WEIGHTS_DIR / f"{n}.pt").exists()]

@@ -144,3 +144,17 @@ def test_wilson_interval_known_values():
 def test_report_of_a_missing_store_exits_2(tmp_path, capsys):
     assert main(["report", str(tmp_path / "none")]) == 2
     assert "no run store" in capsys.readouterr().err
+
+
+def test_export_csv_has_every_pick(serial_run):
+    import csv
+
+    from scenarios.export import export_store
+
+    paths = export_store(serial_run, "csv")
+    with open(next(p for p in paths if p.name == "picks.csv")) as f:
+        rows = list(csv.DictReader(f))
+    picks = picks_of(serial_run)
+    assert len(rows) == len(picks)
+    assert [r["part"] for r in rows] == [p["part"] for p in picks]
+    assert main(["export", str(serial_run), "--format", "xlsx"]) == 2
