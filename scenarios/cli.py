@@ -160,15 +160,20 @@ def cmd_refine(args) -> int:
     from perception.object_model import load_bop_models
     from refiner.checkpoint import load_checkpoint
     from scenarios.bop_results import read_results, write_results
-    from scenarios.refiner_jobs import refine_results
+    from scenarios.refiner_jobs import icp_refiner, net_refiner, refine_results
 
     dataset = Path(args.dataset)
-    net, meta = load_checkpoint(Path(args.checkpoint))
-    name = meta["provenance"].get("refiner", Path(args.checkpoint).stem)
+    if args.refiner == "icp":
+        refine, name, meta = icp_refiner, "icp", {"sha256": None}
+    elif args.checkpoint:
+        net, meta = load_checkpoint(Path(args.checkpoint))
+        refine, name = net_refiner(net), meta["provenance"].get("refiner", Path(args.checkpoint).stem)
+    else:
+        raise UsageError("give --checkpoint FILE for a learned refiner, or --refiner icp")
     src = dataset / "proposals" / f"{args.proposals}.csv"
     models = load_bop_models(dataset)
     estimates = read_results(src, models.keys())
-    refined, sidecar = refine_results(dataset, estimates, net, models)
+    refined, sidecar = refine_results(dataset, estimates, refine, models)
     out = dataset / "refined" / f"{name}-{args.proposals}.csv"
     write_results(out, refined)
     out.with_suffix(".json").write_text(json.dumps({"checkpoint": str(args.checkpoint), "sha256": meta["sha256"],
@@ -361,7 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("refine", help="refine a dataset's proposals with a checkpoint; writes DATASET/refined/")
     p.add_argument("dataset")
     p.add_argument("--proposals", default="detector", help="SOURCE of DATASET/proposals/SOURCE.csv")
-    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--checkpoint", default=None, help="a learned refiner's checkpoint")
+    p.add_argument("--refiner", default=None, help="icp (the baseline; no checkpoint)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_refine)
 

@@ -2,6 +2,7 @@
 
 ``none`` keeps the coarse pose (confidence = the proposal's score); ``oracle`` replaces it by the
 ground truth of the instance the proposal came from (the upper bound a perfect refiner reaches);
+``icp`` is the robust point-to-plane ICP baseline (:mod:`refiner.icp`);
 every learned refiner (:data:`refiner.registry.LEARNED`) runs its network on the candidates of the
 frame as one batch, from the shipped weights ``refiner/weights/NAME.pt`` or a given checkpoint.
 """
@@ -15,7 +16,7 @@ import numpy as np
 from refiner.registry import LEARNED, UnknownRefiner
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "refiner" / "weights"
-PICK_REFINERS = ("none", "oracle", *LEARNED)
+PICK_REFINERS = ("none", "oracle", "icp", *LEARNED)
 
 
 class LiveRefiner:
@@ -42,6 +43,10 @@ class LiveRefiner:
             T, conf = T0_cam.copy(), np.asarray(scores, float)
         elif self.name == "oracle":
             T, conf = T_gt_cam.copy(), np.ones(len(T0_cam))
+        elif self.name == "icp":
+            from refiner.icp import icp_refine
+
+            T, conf = icp_refine(obs.points_cam, T0_cam, models)
         else:
             from refiner.training import make_samples, refine_samples
 
@@ -60,4 +65,4 @@ def pick_refiner(name: str, checkpoint: Path | None = None) -> LiveRefiner:
 
 def available_refiners() -> list[str]:
     """Names usable right now: ``none``, ``oracle`` and every learned refiner with shipped weights."""
-    return ["none", "oracle"] + [n for n in LEARNED if (WEIGHTS_DIR / f"{n}.pt").exists()]
+    return ["none", "oracle", "icp"] + [n for n in LEARNED if (WEIGHTS_DIR / f"{n}.pt").exists()]

@@ -37,9 +37,29 @@ def build_training_set(datasets: list[Path], seed: int = 0, scenes: slice = slic
     return data, prov
 
 
-def refine_results(dataset: Path, estimates: list[Estimate], net, models: dict | None = None
+def net_refiner(net):
+    """A refine function (observation, T0 (B, 4, 4), models) -> (T, confidence, (B, 2) residual) of a network."""
+    def refine(obs, T0, ms):
+        data = make_samples(obs, T0, T0, ms, seed=0)
+        T, conf, mag = refine_samples(net, data)
+        return T.double().numpy(), conf.numpy(), mag.numpy()
+    return refine
+
+
+def icp_refiner(obs, T0, ms):
+    """The ICP baseline as a refine function (residual = the applied correction)."""
+    from refiner.icp import icp_refine
+
+    T, conf = icp_refine(obs.points_cam, T0, ms)
+    d = np.linalg.inv(T0) @ T
+    ang = np.arccos(np.clip((np.trace(d[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1))
+    return T, conf, np.column_stack([np.linalg.norm(d[:, :3, 3], axis=1), ang])
+
+
+def refine_results(dataset: Path, estimates: list[Estimate], refine, models: dict | None = None
                    ) -> tuple[list[Estimate], list[dict]]:
-    """Refine every estimate of a results list scene by scene (all candidates of an image as one batch).
+    """Refine every estimate of a results list scene by scene (all candidates of an image as one batch)
+    with ``refine`` (see :func:`net_refiner`, :func:`icp_refiner`).
 
     Returns the refined estimates (time = refinement seconds of the batch) and a sidecar row each
     (confidence, residual magnitude)."""
@@ -56,10 +76,9 @@ def refine_results(dataset: Path, estimates: list[Estimate], net, models: dict |
             T0 = np.array([e.T_cam_part for e in rows])
             t0 = time.perf_counter()
             obs = scene_observation(d, frame)
-            data = make_samples(obs, T0, T0, [models[e.obj_id] for e in rows], seed=frame.scene_id)
-            T, conf, mag = refine_samples(net, data)
+            T, conf, mag = refine(obs, T0, [models[e.obj_id] for e in rows])
             dt = time.perf_counter() - t0
-            for e, Tr, c, m in zip(rows, T.double().numpy(), conf.numpy(), mag.numpy()):
+            for e, Tr, c, m in zip(rows, T, conf, mag):
                 out.append(Estimate(e.scene_id, e.im_id, e.obj_id, float(c), Tr, dt, 0))
                 side.append({"scene_id": e.scene_id, "im_id": e.im_id, "obj_id": e.obj_id, "confidence": float(c),
                              "residual_t_mm": float(m[0] * 1000), "residual_r_deg": float(np.degrees(m[1]))})

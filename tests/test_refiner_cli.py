@@ -64,3 +64,18 @@ def test_bad_refiner_and_checkpoint_exit_2(dataset, tmp_path):
     junk.write_text("not torch")
     r = cli("refine", dataset, "--proposals", "perturbed", "--checkpoint", junk)
     assert r.returncode == 2 and "junk.pt" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_icp_baseline_refines_perturbed_proposals(dataset):
+    r = cli("refine", dataset, "--proposals", "perturbed", "--refiner", "icp", "--json")
+    assert r.returncode == 0, r.stderr
+    after = json.loads(r.stdout)
+    before = json.loads(cli("errors", dataset, dataset / "proposals" / "perturbed.csv", "--json").stdout)
+    assert after["matched"] == before["matched"] > 3
+    # ICP pulls the perturbed poses (te around 9 mm) onto the observed surface: the surface distance
+    # drops; it does not learn rotation (the README gives the numbers)
+    assert after["overall"]["adds_mm"]["median"] < before["overall"]["adds_mm"]["median"]
+    side = json.loads((dataset / "refined" / "icp-perturbed.json").read_text())
+    assert all(c["residual_t_mm"] <= 20.0 + 1e-6 for c in side["candidates"])  # bounded: no divergence
+    r = cli("refine", dataset, "--proposals", "perturbed")
+    assert r.returncode == 2 and "--checkpoint" in r.stderr
