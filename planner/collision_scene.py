@@ -23,6 +23,9 @@ EXPLAINED_M = 0.006
 """A cloud point within this distance of an estimated part's surface is explained by it."""
 WALL_PAD_M = 0.005
 """The bin, tray and table are padded by this much: FCL has no margin, the arm tracks within a few mm."""
+OWNED_M = 0.009
+"""Unexplained points this close to an estimate may be its own (its pose is off): they are left out
+of the obstacles when that estimate is the target. Larger radii hid neighbours lying on the target."""
 TABLE_TOP_M = -0.011
 """World z of the table top the bin and tray stand on (just under the bin floor slab)."""
 
@@ -68,7 +71,7 @@ class CollisionScene:
 
     def _unexplained_voxels(self, cloud: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(V, 3) voxel centres of cloud points no estimate explains, and (V,) the key of the nearest
-        estimate when it is within 15 mm (-1 otherwise), so a target's own stray points can be skipped."""
+        estimate when it is within ``OWNED_M`` (-1 otherwise), so a target's own stray points can be skipped."""
         if cloud is None or len(cloud) == 0:
             return np.zeros((0, 3)), np.zeros(0, int)
         p_bin = transform_points(inv_T(self.spec.T_world_bin), cloud)
@@ -82,7 +85,7 @@ class CollisionScene:
             owner = np.repeat(keys, [len(self._surface[k]) for k in keys])
             d, i = cKDTree(surf).query(pts)
             pts, d, near = pts[d > EXPLAINED_M], d[d > EXPLAINED_M], owner[i[d > EXPLAINED_M]]
-            near = np.where(d < 0.015, near, -1)
+            near = np.where(d < OWNED_M, near, -1)
         else:
             near = np.full(len(pts), -1)
         if not len(pts):

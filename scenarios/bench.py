@@ -39,7 +39,8 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
 
 def bench_pick(scenario: str = "dense", picks: int = 10, seed: int = 0, refiner: str = "oracle") -> dict:
     """Median wall time per pick and per stage over ``picks`` picks (scenes of ``scenario`` from
-    ``seed`` on, as many as needed), picks per minute on this process's one core."""
+    ``seed`` on, as many as needed), picks per minute on this process's one core, and the median
+    wall time of a whole scene session (build + settle + every pick)."""
     from scenarios.live_refiner import pick_refiner
     from scenarios.pick_session import pick_scene
 
@@ -62,6 +63,6 @@ def bench_pick(scenario: str = "dense", picks: int = 10, seed: int = 0, refiner:
         "pick_s_median": med,
         "stage_s_median": {st: statistics.median(r["seconds"].get(st, 0.0) for r in rows) for st in stages},
         "picks_per_minute_one_core": 60.0 / med if per_pick else 0.0,
-        "scene_build_s_median": statistics.median(scene_s) if scene_s else float("nan"),
+        "scene_session_s_median": statistics.median(scene_s) if scene_s else float("nan"),
         "success_share": sum(r["success"] for r in rows) / max(len(rows), 1),
     }
