@@ -27,11 +27,12 @@ def _seed(seed: int) -> None:
 
 def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[[np.ndarray], bool],
                     lower_rad: np.ndarray, upper_rad: np.ndarray, seed: int = 0, time_limit_s: float = 1.0,
-                    simplify_s: float = 0.1) -> np.ndarray | None:
+                    simplify: bool = True) -> np.ndarray | None:
     """(W, n) collision-free waypoints from ``q_start`` to ``q_goal`` (both included), or None.
 
     ``is_valid(q)`` is the collision model; straight joint-space segments between waypoints are
-    valid at the checking resolution. The path is shortened by OMPL's simplifier.
+    valid at the checking resolution. The path is shortened by OMPL's simplifier (a fixed number of
+    steps, seeded: the same path on any machine load).
     """
     q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
     n = len(q_start)
@@ -57,9 +58,10 @@ def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[
         ss.solve(time_limit_s)
         if not ss.haveExactSolutionPath():
             return None
-        if simplify_s > 0:
-            ss.simplifySolution(simplify_s)
         path = ss.getSolutionPath()
+        if simplify:
+            # not ss.simplifySolution(seconds): a time budget makes the path depend on the machine's load
+            og.PathSimplifier(si).simplifyMax(path)
         return np.array([[path.getState(k)[i] for i in range(n)] for k in range(path.getStateCount())])
     finally:
         ss.clear()
