@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from cell.se3 import inv_T, transform_points
+from cell.se3 import transform_points
 
 
 def _project(K: np.ndarray, p_cam: np.ndarray) -> np.ndarray:

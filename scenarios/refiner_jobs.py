@@ -5,7 +5,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from perception.object_model import load_bop_models
 from refiner.training import concat_samples, make_samples, refine_samples
