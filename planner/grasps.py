@@ -187,11 +187,6 @@ def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeomet
     return grasps
 
 
-def grasp_points_m(grasps: list[Grasp]) -> np.ndarray:
-    """(G, 3) TCP positions of grasps in the part frame."""
-    return np.array([g.T_part_tcp[:3, 3] for g in grasps]).reshape(-1, 3)
-
-
 def jaw_approaches(T_world_tcp: np.ndarray, offsets_deg=(0.0, 25.0, -25.0)) -> list[np.ndarray]:
     """A jaw grasp turned about its closing axis (y) so that it approaches as close to straight down
     as the axis allows, and turned by ``offsets_deg`` from there; [] if the closing axis is vertical."""

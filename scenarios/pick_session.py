@@ -68,15 +68,15 @@ class PickRecord:
     """Index into the frame's candidates of the one picked (or rejected)."""
 
 
-def _frame_truth(scene: Scene, bodies: list[int], seg: np.ndarray, k: int) -> tuple[list[GTInstance], list[dict]]:
+def _frame_truth(scene: Scene, bodies: list[int], seg: np.ndarray) -> list[GTInstance]:
+    """Ground-truth instances of the parts still in the bin, from the clean segmentation."""
     names = {p.body_id: p.name for p in scene.pile.parts}
     Tw = {b: T_world_body(scene.world, b) for b in bodies}
     vis = visible_fractions(seg, [(b, get_part(names[b]), Tw[b]) for b in bodies], scene.camera.T_world_cam,
                             scene.camera.intrinsics)
     T_cam_world = inv_T(scene.camera.T_world_cam)
-    gts = [GTInstance(obj_id(names[b]), T_cam_world @ Tw[b], seg == b, float(v["visib_fract"]))
-           for b, v in zip(bodies, vis)]
-    return gts, vis
+    return [GTInstance(obj_id(names[b]), T_cam_world @ Tw[b], seg == b, float(v["visib_fract"]))
+            for b, v in zip(bodies, vis)]
 
 
 def _material_map(scene: Scene, seg: np.ndarray) -> np.ndarray:
@@ -138,7 +138,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             clean = scene.camera.render()
             obs = apply_sensor(clean.rgb, clean.depth_m, _material_map(scene, clean.seg), scene.camera.intrinsics,
                                sensor_params(s), np.random.default_rng(sensor_seq))
-            gts, _ = _frame_truth(scene, remaining, clean.seg, k)
+            gts = _frame_truth(scene, remaining, clean.seg)
             sec["render"] = time.perf_counter() - t0
             t0 = time.perf_counter()
             frame = Frame(seed, k, obs.depth_m.astype(float), K, tuple(gts))
