@@ -127,3 +127,15 @@ def test_pick_cli_rejects_unknown_refiner_and_tool(capsys):
     assert "oracle" in capsys.readouterr().err
     assert main(["pick", "sparse", "--tool", "hammer"]) == 2
     assert "suction, jaw, auto" in capsys.readouterr().err
+
+
+def test_pick_cli_writes_the_record_and_pictures(tmp_path, capsys):
+    from scenarios.cli import main
+
+    assert main(["pick", "sparse", "--seed", "1", "--refiner", "none", "--max-picks", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("pick  0") and "picks succeeded" in out
+    rec = json.loads((tmp_path / "pick_record.json").read_text())
+    assert len(rec["picks"]) == 1 and rec["refiner"] == "none"
+    if rec["picks"][0]["cause"] != "planning_rejection":
+        assert (tmp_path / "pick_00.png").stat().st_size > 10_000
