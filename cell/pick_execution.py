@@ -66,6 +66,7 @@ class ExecutionReport:
     """Bodies other than the target the tool touched during the approach."""
     target_in_tray: bool = False
     target_in_bin: bool = True
+    """The target's centre is within the bin's inner volume grown by 2 cm."""
     tray_bodies: list = dataclasses.field(default_factory=list)
     """Part bodies resting in the tray after the release."""
     fault: str = ""
@@ -203,7 +204,7 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     rep.tray_bodies = [b for b, ok in zip(part_bodies, in_tray) if ok]
     rep.target_in_tray = target_body in rep.tray_bodies
     p_bin = transform_points(inv_T(spec.T_world_bin), body_position(world, target_body)[None])
-    rep.target_in_bin = bool(inside_inner_volume(spec, p_bin, margin_m=0.01)[0])
+    rep.target_in_bin = bool(inside_inner_volume(spec, p_bin, margin_m=0.02)[0])
     return rep
 
 

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from cell.bin import BinSpec, container_boxes_world
 from cell.part_model import PartModel
 from cell.se3 import inv_T, make_T, transform_points
-from planner.robot_model import fcl_transform
+from planner.robot_model import convex_geometry, fcl_transform
 
 VOXEL_M = 0.008
 """Edge of a cloud voxel."""
@@ -42,8 +42,7 @@ class EstimatedPart:
 
 def convex_object(vertices: np.ndarray, faces: np.ndarray, T_world: np.ndarray) -> fcl.CollisionObject:
     """An FCL convex object from a convex piece's vertices and triangles, placed at ``T_world``."""
-    flat = np.column_stack([np.full(len(faces), 3), faces]).ravel()
-    obj = fcl.CollisionObject(fcl.Convex(np.asarray(vertices, float), len(faces), flat))
+    obj = fcl.CollisionObject(convex_geometry(vertices, faces))
     obj.setTransform(fcl_transform(T_world))
     return obj
 
@@ -68,6 +67,7 @@ class CollisionScene:
         self._surface = {e.key: transform_points(e.T_world_part, e.model.sample_surface(400, np.random.default_rng(0)))
                          for e in parts}
         self.voxels_m, self.voxel_owner = self._unexplained_voxels(cloud_world_m)
+        self._managers: dict = {}  # the scene never changes: each manager is built once
 
     def _unexplained_voxels(self, cloud: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(V, 3) voxel centres of cloud points no estimate explains, and (V,) the key of the nearest
@@ -95,6 +95,12 @@ class CollisionScene:
 
     def obstacles(self, exclude_key: int | None = None, include_parts: bool = True) -> fcl.DynamicAABBTreeCollisionManager:
         """A manager of every obstacle except part ``exclude_key`` and the voxels it explains."""
+        key = ("obstacles", exclude_key, include_parts)
+        if key not in self._managers:
+            self._managers[key] = self._build_obstacles(exclude_key, include_parts)
+        return self._managers[key]
+
+    def _build_obstacles(self, exclude_key: int | None, include_parts: bool) -> fcl.DynamicAABBTreeCollisionManager:
         objs = list(self.static)
         if include_parts:
             for k, o in self.part_objects.items():
@@ -111,10 +117,12 @@ class CollisionScene:
 
     def target_manager(self, key: int) -> fcl.DynamicAABBTreeCollisionManager:
         """A manager holding only the estimated pieces of part ``key``."""
-        m = fcl.DynamicAABBTreeCollisionManager()
-        m.registerObjects(list(self.part_objects[key]))
-        m.setup()
-        return m
+        if ("target", key) not in self._managers:
+            m = fcl.DynamicAABBTreeCollisionManager()
+            m.registerObjects(list(self.part_objects[key]))
+            m.setup()
+            self._managers[("target", key)] = m
+        return self._managers[("target", key)]
 
 
 def in_collision(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCollisionManager) -> bool:

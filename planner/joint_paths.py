@@ -67,8 +67,3 @@ def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[
         ss.clear()
         del ss, si, space, bounds, start, goal
 
-
-def segment_valid(q_a: np.ndarray, q_b: np.ndarray, is_valid: Callable[[np.ndarray], bool], step_rad: float = 0.005) -> bool:
-    """Whether every state on the straight joint-space segment is valid, checked every ``step_rad``."""
-    k = max(2, int(np.ceil(np.max(np.abs(q_b - q_a)) / step_rad)) + 1)
-    return all(is_valid(q_a + s * (q_b - q_a)) for s in np.linspace(0.0, 1.0, k))

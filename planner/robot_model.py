@@ -37,6 +37,12 @@ def fcl_transform(T: np.ndarray) -> fcl.Transform:
     return fcl.Transform(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 
+def convex_geometry(vertices: np.ndarray, faces: np.ndarray) -> fcl.Convex:
+    """An FCL convex shape from a convex piece's (V, 3) vertices and (F, 3) triangles."""
+    flat = np.column_stack([np.full(len(faces), 3), faces]).ravel()
+    return fcl.Convex(np.asarray(vertices, float), len(faces), flat)
+
+
 def tool_shapes(tool: str, g: ToolGeometry, opening_m: float = 0.0) -> list[tuple[fcl.CollisionGeometry, np.ndarray]]:
     """(geometry, T_tcp_geom) of the tool's parts in the TCP frame (z along the approach)."""
     if tool == "suction":
@@ -93,9 +99,7 @@ class RobotModel:
         """Carry a part's convex pieces rigidly with the TCP (for transfer planning)."""
         self.detach()
         for pc in pieces:
-            obj = fcl.CollisionObject(fcl.Convex(np.asarray(pc.vertices, float), len(pc.faces),
-                                                 np.column_stack([np.full(len(pc.faces), 3), pc.faces]).ravel()))
-            self._attached.append((obj, T_tcp_part))
+            self._attached.append((fcl.CollisionObject(convex_geometry(pc.vertices, pc.faces)), T_tcp_part))
         self._rebuild()
 
     def detach(self) -> None:

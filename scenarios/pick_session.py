@@ -176,7 +176,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                                                            mot(plan.lift), mot(plan.transfer), plan.opening_m),
                                    body, remaining, scene.bodies.bin_id, spec, park_q=PARK_Q_RAD)
             facts = _facts(plan, rep, prop, gts[prop.gt_index], model, T_world_cam @ T_ref[key],
-                           T_world_cam @ gts[prop.gt_index].T_cam_part, obs.depth_m, world, spec, body)
+                           T_world_cam @ gts[prop.gt_index].T_cam_part, obs.depth_m, body)
             ok, cause = judge(facts)
             occupancy_before = _occupancy(scene, remaining)
             t1 = time.perf_counter()
@@ -210,7 +210,7 @@ def _occupancy(scene: Scene, bodies: list[int]) -> float:
     return float(occupancy(scene.bin, [(get_part(names[b]), T_bin_world @ T_world_body(scene.world, b)) for b in bodies]))
 
 
-def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, depth_m, world, spec, body) -> PickFacts:
+def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, depth_m, body) -> PickFacts:
     visible = gt.mask_visib
     leak = float((prop.mask & ~visible).sum() / max(prop.mask.sum(), 1)) if prop.mask is not None else 0.0
     holes = float((depth_m[visible] <= 0).mean()) if visible.any() else 0.0
@@ -222,9 +222,7 @@ def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, dept
     if plan is None:
         return PickFacts(planned=False, **base)
     gerr, aerr = grasp_errors(plan, T_world_est, T_world_gt, model)
-    pos = body_position(world, body)
-    p_bin = transform_points(inv_T(spec.T_world_bin), pos[None])
-    left = not rep.target_in_tray and not bool(inside_inner_volume(spec, p_bin, margin_m=0.02)[0])
+    left = not rep.target_in_tray and not rep.target_in_bin
     return PickFacts(planned=True, fault=rep.fault, target_in_tray=rep.target_in_tray, target_left_cell=left,
                      robot_bin_contact=rep.robot_bin_contact, load_bin_contact=rep.load_bin_contact,
                      grasp_point_error_m=gerr, axis_error_deg=aerr, tool=plan.tool, grasp_state=rep.grasp_state,
