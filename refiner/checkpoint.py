@@ -15,6 +15,8 @@ import torch
 from refiner.networks import NetConfig, RefinerNet
 
 FORMAT = "binpick-refiner-1"
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+"""The shipped weights: ``WEIGHTS_DIR / NAME.pt`` for every learned refiner."""
 
 
 class CheckpointError(ValueError):
@@ -69,3 +71,17 @@ def load_checkpoint(path: Path) -> tuple[RefinerNet, dict]:
         raise CheckpointError(f"checkpoint {path} does not match the {cfg.kind} network: {str(e).splitlines()[0]}") from None
     net.eval()
     return net, {"config": blob["config"], "provenance": blob["provenance"], "sha256": blob["sha256"]}
+
+
+def shipped_weights(name: str) -> Path:
+    """Path of the shipped checkpoint of learned refiner ``name`` (it may not exist)."""
+    return WEIGHTS_DIR / f"{name}.pt"
+
+
+def load_named(name: str, checkpoint: Path | None = None) -> tuple[RefinerNet, dict]:
+    """The learned refiner ``name`` from ``checkpoint`` or its shipped weights; CheckpointError if absent."""
+    path = Path(checkpoint) if checkpoint else shipped_weights(name)
+    if not path.exists():
+        raise CheckpointError(f"no weights for refiner {name!r} at {path}; train them with "
+                              f"'binpick train --refiner {name} --out {path}' or pass --checkpoint")
+    return load_checkpoint(path)

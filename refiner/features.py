@@ -75,10 +75,12 @@ def point_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False) 
 
 
 def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
-                    confidence_weighted: bool = True) -> torch.Tensor:
+                    confidence_weighted: bool = True, point_f: torch.Tensor | None = None) -> torch.Tensor:
     """(B, POOLED_FEATURES): weighted means and deviations, trimmed and high-percentile residuals,
-    support, model-side coverage, and the point-to-plane normal equations of the correspondences."""
-    f = point_features(c, tau_m, hard)
+    support, model-side coverage, and the point-to-plane normal equations of the correspondences.
+
+    ``point_f``: :func:`point_features` of ``c`` when already computed."""
+    f = point_features(c, tau_m, hard) if point_f is None else point_f
     w = c.valid.to(f.dtype) * (c.confidence if confidence_weighted else 1.0)
     mean = _wmean(f, w)
     std = _wmean((f - mean[:, None]).pow(2), w).clamp_min(1e-12).sqrt()

@@ -1,12 +1,14 @@
-"""Refiner networks on pooled candidate features: WaveletKAN (the paper's), its ablations, and an MLP.
+"""Refiner networks on candidate features: WaveletKAN (the paper's), its ablations, an MLP and a transformer.
 
-Forward: CandidateInputs + context -> pooled features (with a learned, bounded temperature for the
-soft correspondences) -> trunk -> bounded, gated residual xi (Eq. 4) and a confidence.
+Forward: CandidateInputs + context -> features (per-point, and pooled with a learned, bounded
+temperature for the soft correspondences) -> trunk -> bounded, gated residual xi (Eq. 4) and a
+confidence. All kinds share the features, the gate and the head; only the trunk differs.
 
     h      = [context, correspondence statistics]     (what the gate sees)
-    z_L    = trunk(LayerNorm([pooled, context]))      (WaveletKAN layers, or an MLP)
+    z_L    = trunk(norm([pooled, context]))           (WaveletKAN layers, or an MLP; the transformer
+                                                       also attends over the per-point features)
     g      = sigmoid(W_c h + b_c)
-    xi     = xi_max * tanh(W_r z_L + b_r) * g
+    xi     = xi_max * tanh(W_r z_L + b_r) * g      (translation rows scaled by radius / xi_max)
     conf   = sigmoid(w_c . z_L + b)
 """
 from __future__ import annotations
@@ -16,9 +18,9 @@ import dataclasses
 import torch
 from torch import nn
 
-from refiner.features import POOLED_FEATURES, CandidateInputs, pooled_features
+from refiner.features import POINT_FEATURES, POOLED_FEATURES, CandidateInputs, point_features, pooled_features
 from refiner.inputs import CONTEXT_FEATURES
-from refiner.se3_update import bounded_residual
+from refiner.se3_update import XI_MAX, bounded_residual
 from refiner.wavelet_kan import ResidualNorm, WaveletKANLayer
 
 
@@ -27,7 +29,7 @@ class NetConfig:
     """Architecture switches; the ablations of the paper's Fig. 5(a) flip one each."""
 
     kind: str = "waveletkan"
-    """'waveletkan' or 'mlp'."""
+    """'waveletkan', 'mlp' or 'transformer'."""
     width: int = 48
     atoms: int = 4
     wavelet: bool = True
@@ -44,8 +46,33 @@ class NetConfig:
     tau_max_m: float = 0.02
 
 
+KINDS = ("waveletkan", "mlp", "transformer")
+
+
+class PointAttention(nn.Module):
+    """The transformer trunk: self-attention over the per-point features (padding masked), pooled by
+    masked mean and max, then fused with the pooled statistics by an MLP; returns (B, width)."""
+
+    def __init__(self, n_pooled: int, width: int, heads: int = 4, layers: int = 2):
+        super().__init__()
+        self.embed = nn.Linear(POINT_FEATURES, width)
+        layer = nn.TransformerEncoderLayer(width, heads, dim_feedforward=2 * width, dropout=0.0, batch_first=True,
+                                           norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+        self.fuse = nn.Sequential(nn.Linear(2 * width + n_pooled, 2 * width), nn.SiLU(), nn.LayerNorm(2 * width),
+                                  nn.Linear(2 * width, width), nn.SiLU(), nn.LayerNorm(width))
+
+    def forward(self, pooled: torch.Tensor, points: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        h = self.encoder(self.embed(points), src_key_padding_mask=~valid)
+        m = valid[..., None].to(h.dtype)
+        mean = (h * m).sum(1) / m.sum(1).clamp_min(1.0)
+        peak = h.masked_fill(~valid[..., None], -1e4).max(1).values
+        return self.fuse(torch.cat([mean, peak, pooled], dim=1))
+
+
 class RefinerNet(nn.Module):
-    """Pooled-feature refiner; returns (xi (B, 6), confidence (B,))."""
+    """Candidate refiner; ``forward`` returns (xi (B, 6), confidence (B,)), and :meth:`features` /
+    :meth:`head` are its two halves (timed separately by the benchmark)."""
 
     def __init__(self, cfg: NetConfig = NetConfig()):
         super().__init__()
@@ -57,12 +84,14 @@ class RefinerNet(nn.Module):
             self.trunk = nn.Sequential(
                 ResidualNorm(WaveletKANLayer(n_in, w, cfg.atoms, wavelet=cfg.wavelet), w),
                 ResidualNorm(WaveletKANLayer(w, w, cfg.atoms, wavelet=cfg.wavelet), w))
+        elif cfg.kind == "transformer":
+            self.trunk = PointAttention(n_in, w)
         elif cfg.kind == "mlp":
             self.trunk = nn.Sequential(nn.Linear(n_in, 2 * w), nn.SiLU(), nn.LayerNorm(2 * w),
                                        nn.Linear(2 * w, 2 * w), nn.SiLU(), nn.LayerNorm(2 * w))
             w = 2 * w
         else:
-            raise ValueError(f"unknown network kind {cfg.kind!r}; use 'waveletkan' or 'mlp'")
+            raise ValueError(f"unknown network kind {cfg.kind!r}; use one of {', '.join(KINDS)}")
         self.residual = nn.Linear(w, 6)
         self.gate = nn.Linear(CONTEXT_FEATURES + 12, 6)
         self.confidence = nn.Linear(w, 1)
@@ -76,12 +105,28 @@ class RefinerNet(nn.Module):
         c = self.cfg
         return c.tau_min_m + (c.tau_max_m - c.tau_min_m) * torch.sigmoid(self.raw_tau)
 
-    def forward(self, inputs: CandidateInputs, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def features(self, inputs: CandidateInputs, context: torch.Tensor) -> dict:
+        """Per-point (B, K, POINT_FEATURES) and pooled (B, POOLED_FEATURES) features, and the context."""
         c = self.cfg
-        pooled = pooled_features(inputs, self.tau_m, hard=not c.soft_corr, confidence_weighted=c.soft_corr)
-        ctx = context if c.context else torch.zeros_like(context)
-        z = self.trunk(self.norm_in(torch.cat([pooled, ctx], dim=1)))
+        hard = not c.soft_corr
+        f = point_features(inputs, self.tau_m, hard)
+        pooled = pooled_features(inputs, self.tau_m, hard=hard, confidence_weighted=c.soft_corr, point_f=f)
+        return {"points": f, "valid": inputs.valid, "pooled": pooled, "radius_m": inputs.radius_m,
+                "context": context if c.context else torch.zeros_like(context)}
+
+    def head(self, feats: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        """(xi (B, 6), confidence (B,)) from :meth:`features`."""
+        pooled, ctx = feats["pooled"], feats["context"]
+        x = self.norm_in(torch.cat([pooled, ctx], dim=1))
+        z = self.trunk(x, feats["points"], feats["valid"]) if self.cfg.kind == "transformer" else self.trunk(x)
         corr_stats = pooled[:, -30:-18]  # trimmed residuals, percentiles, support, confidence, coverage
-        g_logits = self.gate(torch.cat([ctx, corr_stats], dim=1)) if c.gate else torch.full_like(z[:, :6], 30.0)
-        xi = bounded_residual(self.residual(z), g_logits)
+        g_logits = self.gate(torch.cat([ctx, corr_stats], dim=1)) if self.cfg.gate else torch.full_like(z[:, :6], 30.0)
+        raw = self.residual(z)
+        # translation is predicted in units of the part radius, like the features (the Gauss-Newton
+        # step among them), so the same output means the same relative shift for every part size
+        raw_t = raw[:, :3] * feats["radius_m"][:, None] / XI_MAX[0]
+        xi = bounded_residual(torch.cat([raw_t, raw[:, 3:]], dim=1), g_logits)
         return xi, torch.sigmoid(self.confidence(z))[:, 0]
+
+    def forward(self, inputs: CandidateInputs, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.head(self.features(inputs, context))

@@ -1,7 +1,8 @@
 """Learned refiners by name: the network configuration each name stands for.
 
 ``waveletkan`` is the paper's model; the six ``waveletkan-*`` names are the ablations of its
-Fig. 5(a); ``mlp`` is the MLP head on the same features.
+Fig. 5(a); ``mlp`` is an MLP trunk on the same features and ``transformer`` attends over
+the per-point features (both with the same gate and bounded head).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ LEARNED: dict[str, NetConfig] = {
     "waveletkan-no-context": NetConfig(context=False),
     "waveletkan-compact": NetConfig(width=24),
     "mlp": NetConfig(kind="mlp"),
+    "transformer": NetConfig(kind="transformer"),
 }
 
 

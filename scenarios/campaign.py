@@ -1,8 +1,9 @@
-"""Pick campaigns: scenes x refiners, run by a local process pool, stored in a run store.
+"""Pick campaigns: scenes x refiners, run by a local process pool or Ray, stored in a run store.
 
 Scene ``k`` of a campaign with seed ``S`` is built from ``scene_seed(S, k)`` and everything in a
-pick session is seeded from it, so the results are the same for any number of workers; every
-refiner of a comparison sees the same scenes (paired). Finished scenes are skipped on a re-run.
+pick session is seeded from it, so the results are the same for any number of workers and either
+backend; every refiner of a comparison sees the same scenes (paired). Finished scenes are skipped
+on a re-run. Only this process writes the store, one transaction per finished scene.
 """
 from __future__ import annotations
 
@@ -49,8 +50,44 @@ def _run_scene(job: tuple) -> tuple[str, int, dict, float]:
     return refiner_name, scene_id, record, time.perf_counter() - t0
 
 
-def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int = 1, progress=None) -> RunStore:
-    """Run every (refiner, scene) not yet in ``out_dir``'s store; returns the open store."""
+BACKENDS = ("local", "ray")
+
+
+class BackendError(RuntimeError):
+    """A campaign backend that cannot run here (unknown, or Ray not installed / not reachable)."""
+
+
+def _ray_results(jobs: list, workers: int, address: str | None):
+    """Yield :func:`_run_scene` results of ``jobs`` computed by Ray tasks, as they finish."""
+    try:
+        import ray
+    except ImportError:
+        raise BackendError("the ray backend needs Ray: pip install -e '.[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        try:
+            ray.init(address=address, num_cpus=None if address else max(1, workers), include_dashboard=False,
+                     log_to_driver=False, configure_logging=False)
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            raise BackendError(f"cannot start or reach Ray at {address or 'a new local instance'}: {e}") from None
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(_run_scene)
+        pending = [task.remote(job) for job in jobs]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int = 1, progress=None, backend: str = "local",
+                 ray_address: str | None = None) -> RunStore:
+    """Run every (refiner, scene) not yet in ``out_dir``'s store on ``backend`` ('local' process
+    pool of ``workers``, or 'ray': a new local Ray instance of ``workers`` CPUs, or the cluster at
+    ``ray_address``); returns the open store."""
+    if backend not in BACKENDS:
+        raise BackendError(f"unknown backend {backend!r}; use one of {', '.join(BACKENDS)}")
     from scenarios.live_refiner import pick_refiner
 
     s = load_scenario(spec.scenario)
@@ -74,7 +111,10 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int = 1, progress=N
             progress.set_postfix(picks=picks, success=f"{successes / max(picks, 1):.0%}")
             progress.update(1)
 
-    if workers <= 1 or len(jobs) <= 1:
+    if backend == "ray" and jobs:
+        for result in _ray_results(jobs, workers, ray_address):
+            store_result(result)
+    elif workers <= 1 or len(jobs) <= 1:
         for job in jobs:
             store_result(_run_scene(job))
     else:

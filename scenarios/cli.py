@@ -90,11 +90,9 @@ def _print_summary(summary: dict, as_json: bool) -> None:
 
 
 def _score(dataset: Path, estimates, models: dict) -> dict:
-    from scenarios.pose_errors import load_ground_truth, score_estimates, summarize
+    from scenarios.pose_errors import dataset_summary
 
-    gt, occ = load_ground_truth(dataset)
-    scored, unmatched = score_estimates(estimates, gt, occ, models)
-    return summarize(scored, unmatched)
+    return dataset_summary(dataset, estimates, models)
 
 
 def cmd_propose(args) -> int:
@@ -136,20 +134,28 @@ def cmd_train(args) -> int:
     from refiner.registry import net_config
     from refiner.training import train
     from scenarios.bop_read import scene_dirs
-    from scenarios.refiner_jobs import build_training_set
+    from scenarios.training_data import cached_training_set, generated_dataset
 
     cfg = net_config(args.refiner)
-    datasets = [Path(d) for d in args.data.split(",")]
+    if args.data:
+        datasets = [Path(d) for d in args.data.split(",")]
+    else:
+        if args.scenes < 1:
+            raise UsageError(f"--scenes must be at least 1, not {args.scenes}")
+        progress = _progress(args.scenes, "simulated scenes")
+        datasets = [generated_dataset(args.scenario, args.scenes, args.seed, progress=progress)]
+        progress.close()
     n_scenes = sum(len(scene_dirs(d)) for d in datasets)
-    progress = _progress(n_scenes, "scenes")
-    data, provenance = build_training_set(datasets, seed=args.seed, progress=progress)
+    progress = _progress(n_scenes, "scenes -> candidates")
+    data, provenance = cached_training_set(datasets, seed=args.seed, progress=progress)
     progress.close()
     torch.manual_seed(args.seed)
     net = RefinerNet(cfg)
     progress = _progress(args.epochs, "epochs")
     history = train(net, data, epochs=args.epochs, seed=args.seed, progress=progress)
     progress.close()
-    provenance.update(refiner=args.refiner, epochs=args.epochs, final_loss=history[-1])
+    provenance.update(refiner=args.refiner, epochs=args.epochs, final_loss=history[-1],
+                      scenario=None if args.data else args.scenario)
     digest = save_checkpoint(Path(args.out), net, provenance)
     print(f"trained {args.refiner} on {provenance['candidates']} candidates from {n_scenes} scenes; "
           f"final ADD-S {history[-1]['adds'] * 1000:.2f} mm; wrote {args.out} (sha256 {digest[:12]})")
@@ -158,18 +164,14 @@ def cmd_train(args) -> int:
 
 def cmd_refine(args) -> int:
     from perception.object_model import load_bop_models
-    from refiner.checkpoint import load_checkpoint
     from scenarios.bop_results import read_results, write_results
-    from scenarios.refiner_jobs import icp_refiner, net_refiner, refine_results
+    from scenarios.refiner_jobs import dataset_refiner, refine_results
 
     dataset = Path(args.dataset)
-    if args.refiner == "icp":
-        refine, name, meta = icp_refiner, "icp", {"sha256": None}
-    elif args.checkpoint:
-        net, meta = load_checkpoint(Path(args.checkpoint))
-        refine, name = net_refiner(net), meta["provenance"].get("refiner", Path(args.checkpoint).stem)
-    else:
-        raise UsageError("give --checkpoint FILE for a learned refiner, or --refiner icp")
+    if not args.refiner and not args.checkpoint:
+        raise UsageError("give --refiner NAME (none, icp or a learned refiner) or --checkpoint FILE")
+    refine, net, meta = dataset_refiner(args.refiner or "checkpoint", args.checkpoint, args.passes)
+    name = args.refiner or meta["provenance"].get("refiner", Path(args.checkpoint).stem)
     src = dataset / "proposals" / f"{args.proposals}.csv"
     models = load_bop_models(dataset)
     estimates = read_results(src, models.keys())
@@ -189,12 +191,23 @@ def cmd_refine(args) -> int:
 def cmd_bench(args) -> int:
     from scenarios.bench import bench_pick, bench_scene
 
-    if args.what == "pick":
+    if args.what == "refine":
+        from scenarios.bench_refine import bench_refine, parse_sweep
+
+        if not args.dataset:
+            raise UsageError("binpick bench refine needs a DATASET (binpick export-bop, then binpick propose)")
+        try:
+            sweep = parse_sweep(args.sweep) if args.sweep else None
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        result = bench_refine(Path(args.dataset), args.proposals, args.refiners.split(","),
+                              repeats=args.repeats if args.repeats != 3 else 10, sweep=sweep)
+    elif args.what == "pick":
         result = bench_pick(args.scenario, picks=args.picks, seed=args.seed, refiner=args.refiner)
     elif args.what == "scene":
         result = bench_scene(args.scenario, repeats=args.repeats, seed=args.seed)
     else:
-        raise UsageError(f"unknown benchmark {args.what!r}; available: scene, pick")
+        raise UsageError(f"unknown benchmark {args.what!r}; available: scene, pick, refine")
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -244,19 +257,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_errors)
 
-    p = sub.add_parser("train", help="train a learned refiner on BOP datasets; writes a checkpoint")
-    p.add_argument("--refiner", default="waveletkan", help="waveletkan, waveletkan-no-*, waveletkan-compact or mlp")
-    p.add_argument("--data", required=True, help="comma-separated BOP dataset folders (binpick export-bop)")
-    p.add_argument("--epochs", type=int, default=25)
-    p.add_argument("--seed", type=int, default=0)
+    p = sub.add_parser("train", help="train a learned refiner on simulated scenes; writes a checkpoint")
+    p.add_argument("--refiner", default="waveletkan", help="waveletkan, waveletkan-no-*, waveletkan-compact, mlp "
+                                                            "or transformer")
+    p.add_argument("--scenes", type=int, default=150, help="simulated training scenes (cached; default 150)")
+    p.add_argument("--scenario", default="training", help="the training scenario (seen parts only)")
+    p.add_argument("--data", default=None, help="instead of --scenes: comma-separated BOP dataset folders")
+    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--seed", type=int, default=1000, help="scene generation and training seed")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("refine", help="refine a dataset's proposals with a checkpoint; writes DATASET/refined/")
     p.add_argument("dataset")
     p.add_argument("--proposals", default="detector", help="SOURCE of DATASET/proposals/SOURCE.csv")
-    p.add_argument("--checkpoint", default=None, help="a learned refiner's checkpoint")
-    p.add_argument("--refiner", default=None, help="icp (the baseline; no checkpoint)")
+    p.add_argument("--refiner", default=None, help="none, icp, or a learned refiner (shipped weights)")
+    p.add_argument("--checkpoint", default=None, help="weights for the learned refiner instead of the shipped ones")
+    p.add_argument("--passes", type=int, default=1, help="learned refiners: refinement passes (default 1)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_refine)
 
@@ -282,6 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--out", required=True)
         p.add_argument("--workers", type=int, default=1)
+        p.add_argument("--backend", default="local", help="local (process pool) or ray (pip install -e '.[ray]')")
+        p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: start a local one)")
         p.add_argument("--tool", default="auto")
         p.add_argument("--max-picks", type=int, default=None, help="per scene")
         p.set_defaults(func=cmd_run if name == "run" else cmd_compare)
@@ -304,9 +323,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("bench", help="benchmarks (JSON with --json)")
-    p.add_argument("what", choices=["scene", "pick"])
+    p.add_argument("what", choices=["scene", "pick", "refine"])
+    p.add_argument("dataset", nargs="?", default=None, help="bench refine: a BOP dataset with proposals")
     p.add_argument("--scenario", default="dense")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=3, help="repeated runs (bench refine: 10 unless given)")
+    p.add_argument("--proposals", default="detector", help="bench refine: SOURCE of DATASET/proposals/SOURCE.csv")
+    p.add_argument("--refiners", default="none,icp,mlp,transformer,waveletkan", help="bench refine: names")
+    p.add_argument("--sweep", nargs="*", default=None, help="bench refine: atoms=1,2,4,6,8 width=32,48,64,80")
     p.add_argument("--picks", type=int, default=10, help="bench pick: picks to time")
     p.add_argument("--refiner", default="oracle", help="bench pick: refiner")
     p.add_argument("--seed", type=int, default=0)
@@ -330,11 +353,12 @@ def main(argv: list[str] | None = None) -> int:
         from refiner.registry import UnknownRefiner
         from scenarios.bop_read import DatasetError
         from scenarios.bop_results import ResultsError
+        from scenarios.campaign import BackendError
         from scenarios.run_store import StoreError
         from scenarios.spec import ScenarioError
 
         if isinstance(e, (ScenarioError, UnknownPart, UnknownSource, UnknownRefiner, CheckpointError,
-                          DatasetError, ResultsError, StoreError, FileNotFoundError)):
+                          DatasetError, ResultsError, StoreError, BackendError, FileNotFoundError)):
             print(f"binpick: error: {e}", file=sys.stderr)
             return 2
         raise

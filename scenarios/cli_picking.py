@@ -61,7 +61,8 @@ def _campaign(args, refiners: list[str]) -> int:
         raise UsageError("--scenes and --workers must be at least 1")
     spec = CampaignSpec(args.scenario, tuple(refiners), args.scenes, args.seed, args.tool, args.max_picks)
     bar = _progress(args.scenes * len(refiners), "scene")
-    store = run_campaign(spec, Path(args.out), workers=args.workers, progress=bar)
+    store = run_campaign(spec, Path(args.out), workers=args.workers, progress=bar,
+                         backend=getattr(args, "backend", "local"), ray_address=getattr(args, "ray_address", None))
     bar.close()
     rows = summary_rows(store.picks())
     store.close()
@@ -92,13 +93,16 @@ def cmd_export(args) -> int:
     return 0
 
 
+DEMO_REFINERS = ("none", "icp", "mlp", "waveletkan")
+"""The demo's comparison (issue 6); ``oracle`` is left to ``binpick compare`` to keep it short."""
+
+
 def cmd_demo(args) -> int:
     from reports.report import build_report
     from scenarios.live_refiner import available_refiners
 
-    refiners = [r for r in ("none", "oracle", "icp", "mlp", "waveletkan") if r in available_refiners()]
-    print(f"demo: comparing {', '.join(refiners)} on {args.scenes} scenes of '{args.scenario}' "
-          f"({args.workers} workers); learned refiners join once their weights are shipped")
+    refiners = [r for r in DEMO_REFINERS if r in available_refiners()]
+    print(f"demo: comparing {', '.join(refiners)} on {args.scenes} scenes of '{args.scenario}' ({args.workers} workers)")
     args.refiners = ",".join(refiners)
     args.tool, args.max_picks = "auto", None
     _campaign(args, refiners)

@@ -15,7 +15,6 @@ import numpy as np
 
 from refiner.registry import LEARNED, UnknownRefiner
 
-WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "refiner" / "weights"
 PICK_REFINERS = ("none", "oracle", "icp", *LEARNED)
 
 
@@ -25,13 +24,9 @@ class LiveRefiner:
     def __init__(self, name: str, checkpoint: Path | None = None):
         self.name, self.net = name, None
         if name in LEARNED:
-            from refiner.checkpoint import CheckpointError, load_checkpoint
+            from refiner.checkpoint import load_named
 
-            path = Path(checkpoint) if checkpoint else WEIGHTS_DIR / f"{name}.pt"
-            if not path.exists():
-                raise CheckpointError(f"no weights for refiner {name!r} at {path}; train them with "
-                                      f"'binpick train --refiner {name} DATASET --out {path}' or pass --checkpoint")
-            self.net, self.meta = load_checkpoint(path)
+            self.net, self.meta = load_named(name, checkpoint)
 
     def refine(self, obs, T0_cam: np.ndarray, models: list, T_gt_cam: np.ndarray, scores: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, float]:
@@ -48,11 +43,10 @@ class LiveRefiner:
 
             T, conf = icp_refine(obs.points_cam, T0_cam, models)
         else:
-            from refiner.training import make_samples, refine_samples
+            from refiner.inference import refine_scene
 
-            data = make_samples(obs, T0_cam, T0_cam, models, seed=0)
-            Tr, c, _ = refine_samples(self.net, data)
-            T, conf = Tr.double().numpy(), c.double().numpy()
+            out = refine_scene(self.net, obs, T0_cam, models)
+            T, conf = out.T_cam_part, out.confidence
         return T, conf, time.perf_counter() - t0
 
 
@@ -65,4 +59,6 @@ def pick_refiner(name: str, checkpoint: Path | None = None) -> LiveRefiner:
 
 def available_refiners() -> list[str]:
     """Names usable right now: ``none``, ``oracle`` and every learned refiner with shipped weights."""
-    return ["none", "oracle", "icp"] + [n for n in LEARNED if (WEIGHTS_DIR / f"{n}.pt").exists()]
+    from refiner.checkpoint import shipped_weights
+
+    return ["none", "oracle", "icp"] + [n for n in LEARNED if shipped_weights(n).exists()]

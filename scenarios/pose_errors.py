@@ -98,6 +98,13 @@ def summarize(scored: list[ScoredEstimate], unmatched: int = 0) -> dict:
     return out
 
 
+def dataset_summary(dataset: Path, estimates, models: dict[int, ObjectModel]) -> dict:
+    """:func:`summarize` of ``estimates`` scored against the ground truth of a BOP ``dataset``."""
+    gt, occ = load_ground_truth(dataset)
+    scored, unmatched = score_estimates(estimates, gt, occ, models)
+    return summarize(scored, unmatched)
+
+
 def format_summary(summary: dict) -> str:
     """Human-readable table of a summary."""
     lines = [f"{summary['count']} estimates, {summary['matched']} matched, {summary['unmatched']} unmatched"]

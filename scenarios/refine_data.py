@@ -10,7 +10,7 @@ import numpy as np
 from cell import pose_metrics as pm
 from perception.camera import backproject_K, depth_normals
 from perception.object_model import ObjectModel
-from perception.proposals import REPROPOSAL_RE_RAD, REPROPOSAL_TE_M, DetectorParams, Frame, get_source
+from perception.proposals import REPROPOSAL_RE_RAD, REPROPOSAL_TE_M, DetectorParams, Frame
 from refiner.inputs import SceneObservation
 from scenarios.bop_read import read_json, scene_meta
 from scenarios.seeds import scene_seed
@@ -52,19 +52,39 @@ def scene_observation(scene_dir: Path, frame: Frame) -> SceneObservation:
                                    (b["inner_length_mm"] * 1e-3, b["inner_width_mm"] * 1e-3, b["depth_mm"] * 1e-3))
 
 
+NEAR_SCALE = 0.25
+"""Near-threshold candidates: the perturbed source's error scaled down (about 1 mm / 1 degree), so
+the refiners learn to leave an already good pose alone and to finish the last millimetres, where
+suction seals and jaw grasps are decided."""
+OCCLUDED_VISIB = 0.6
+"""Instances less visible than this (touching or under other parts) get their candidates twice."""
+
+
 def training_candidates(frame: Frame, models: dict[int, ObjectModel], detector_rows: list, seed: int,
-                        params: DetectorParams = DetectorParams(), repeats: int = 8) -> tuple[np.ndarray, np.ndarray, list]:
-    """(T0 (B, 4, 4), T_gt (B, 4, 4), models (B)) for training: ``repeats`` perturbed candidates around
-    every visible instance plus the detector's refinement cases; held-out categories never appear."""
+                        params: DetectorParams = DetectorParams(), repeats: int = 6, near_repeats: int = 3
+                        ) -> tuple[np.ndarray, np.ndarray, list]:
+    """(T0 (B, 4, 4), T_gt (B, 4, 4), models (B)) for training.
+
+    Per visible instance: ``repeats`` candidates from the perturbed source and ``near_repeats`` at
+    :data:`NEAR_SCALE` of its error, both doubled for instances near other parts (visible fraction
+    below :data:`OCCLUDED_VISIB`); plus the detector's refinement cases. Held-out categories never
+    appear."""
+    from perception.proposal_sources import PerturbParams, perturbed
+
     rng = np.random.default_rng(scene_seed(seed, frame.scene_id * 1000 + frame.im_id))
     T0, Tg, ms = [], [], []
     params = dataclasses.replace(params, max_candidates=10_000)
-    for _ in range(repeats):
-        for p in get_source("perturbed")(frame, models, params, rng):
-            g = frame.gt[p.gt_index]
-            T0.append(p.T_cam_part)
-            Tg.append(g.T_cam_part)
-            ms.append(models[g.obj_id])
+    base = PerturbParams()
+    near = PerturbParams(base.lateral_sigma_m * NEAR_SCALE, base.axial_sigma_m * NEAR_SCALE,
+                         base.rotation_sigma_rad * NEAR_SCALE, base.dof)
+    for perturb, n in ((base, repeats), (near, near_repeats)):
+        for _ in range(n):
+            for p in perturbed(frame, models, params, rng, perturb):
+                g = frame.gt[p.gt_index]
+                for _ in range(2 if g.visib_fract < OCCLUDED_VISIB else 1):
+                    T0.append(p.T_cam_part)
+                    Tg.append(g.T_cam_part)
+                    ms.append(models[g.obj_id])
     for e in detector_rows:
         cands = [g for g in frame.gt if g.obj_id == e.obj_id]
         if not cands:

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from perception.object_model import load_bop_models
-from refiner.training import concat_samples, make_samples, refine_samples
+from refiner.inference import DEFAULT_PASSES, refine_scene
+from refiner.training import concat_samples, make_samples
 from scenarios.bop_read import load_frames, scene_dirs
 from scenarios.bop_results import Estimate, read_results
 from scenarios.refine_data import scene_observation, training_candidates
@@ -36,12 +37,11 @@ def build_training_set(datasets: list[Path], seed: int = 0, scenes: slice = slic
     return data, prov
 
 
-def net_refiner(net):
+def net_refiner(net, passes: int = DEFAULT_PASSES):
     """A refine function (observation, T0 (B, 4, 4), models) -> (T, confidence, (B, 2) residual) of a network."""
     def refine(obs, T0, ms):
-        data = make_samples(obs, T0, T0, ms, seed=0)
-        T, conf, mag = refine_samples(net, data)
-        return T.double().numpy(), conf.numpy(), mag.numpy()
+        out = refine_scene(net, obs, T0, ms, passes=passes)
+        return out.T_cam_part, out.confidence, out.residual
     return refine
 
 
@@ -53,6 +53,32 @@ def icp_refiner(obs, T0, ms):
     d = np.linalg.inv(T0) @ T
     ang = np.arccos(np.clip((np.trace(d[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1))
     return T, conf, np.column_stack([np.linalg.norm(d[:, :3, 3], axis=1), ang])
+
+
+DATASET_REFINERS = ("none", "icp")
+"""Refiners without weights for dataset work, besides the learned ones (no ``oracle``: a dataset's
+ground truth is what the refiners are scored against)."""
+
+
+def none_refiner(obs, T0, ms):
+    """The coarse poses unchanged (confidence 1, zero residual)."""
+    return np.array(T0, float), np.ones(len(T0)), np.zeros((len(T0), 2))
+
+
+def dataset_refiner(name: str, checkpoint: Path | None = None, passes: int = DEFAULT_PASSES):
+    """(refine function, network or None, metadata) for refiner ``name`` on BOP datasets:
+    ``none``, ``icp``, or a learned refiner from ``checkpoint`` or its shipped weights."""
+    from refiner.checkpoint import load_named
+    from refiner.registry import LEARNED, UnknownRefiner
+
+    if name == "none":
+        return none_refiner, None, {"sha256": None}
+    if name == "icp":
+        return icp_refiner, None, {"sha256": None}
+    if name not in LEARNED and checkpoint is None:
+        raise UnknownRefiner(name, (*DATASET_REFINERS, *LEARNED))
+    net, meta = load_named(name, checkpoint)
+    return net_refiner(net, passes), net, meta
 
 
 def refine_results(dataset: Path, estimates: list[Estimate], refine, models: dict | None = None

@@ -53,6 +53,20 @@ def test_one_and_two_workers_give_identical_picks(tiny, serial_run, tmp_path):
     assert len(a) == 4 and a == b
 
 
+def test_ray_and_local_give_identical_picks(tiny, serial_run, tmp_path):
+    pytest.importorskip("ray")
+    run_campaign(CampaignSpec(tiny, ("oracle",), 2, 7, max_picks=2), tmp_path, workers=2, backend="ray").close()
+    assert picks_of(tmp_path) == picks_of(serial_run)
+
+
+def test_unknown_backend_is_refused_before_any_work(tiny, tmp_path):
+    from scenarios.campaign import BackendError
+
+    with pytest.raises(BackendError, match="local, ray"):
+        run_campaign(CampaignSpec(tiny, ("oracle",), 1, 7), tmp_path, backend="dask")
+    assert not (tmp_path / "campaign.sqlite").exists()
+
+
 def test_rerun_skips_finished_scenes_and_writes_nothing_twice(tiny, serial_run):
     before = picks_of(serial_run)
     run_campaign(CampaignSpec(tiny, ("oracle",), 2, 7, max_picks=2), serial_run).close()

@@ -41,7 +41,7 @@ def test_net_shapes_gate_and_bounds():
     obs, T0, T_gt, models = synthetic_scene()
     data = make_samples(obs, T0, T_gt, models)
     assert data["context"].shape == (6, CONTEXT_FEATURES)
-    for cfg in (NetConfig(), NetConfig(kind="mlp"), NetConfig(gate=False), NetConfig(wavelet=False),
+    for cfg in (NetConfig(), NetConfig(kind="mlp"), NetConfig(kind="transformer"), NetConfig(gate=False), NetConfig(wavelet=False),
                 NetConfig(soft_corr=False), NetConfig(context=False), NetConfig(width=24)):
         net = RefinerNet(cfg).eval()
         T, conf, mag = refine_samples(net, data)
@@ -49,10 +49,11 @@ def test_net_shapes_gate_and_bounds():
         assert (mag[:, 0] <= 0.020 * 3 ** 0.5 + 1e-6).all() and (mag[:, 1] <= np.radians(12) * 3 ** 0.5 + 1e-6).all()
 
 
-def test_a_few_training_steps_lower_the_loss():
+@pytest.mark.parametrize("kind", ["waveletkan", "mlp", "transformer"])
+def test_a_few_training_steps_lower_the_loss(kind):
     parts = [make_samples(*synthetic_scene(seed=s)) for s in range(4)]
     data = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
-    net = RefinerNet(NetConfig())
+    net = RefinerNet(NetConfig(kind=kind))
     hist = train(net, data, epochs=25, batch=8, lr=5e-3, seed=0)
     assert hist[-1]["loss"] < 0.8 * hist[0]["loss"]
 

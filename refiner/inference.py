@@ -1,0 +1,81 @@
+"""Refining one scene's candidates with a learned refiner: passes, the instance-swap safeguard, timings.
+
+One pass = crop the observation around every candidate, compute features, run the network and
+apply the bounded local update (Eq. 4). A second pass (``passes=2``) re-crops around the refined
+poses and refines again, the paper's optional second pass.
+
+Instance-swap safeguard: a correction may slide a candidate onto a touching neighbour. After the
+last pass the refined pose's correspondence statistics are compared with the coarse pose's; the
+refinement is rejected (the coarse pose is kept, confidence 0) when the trimmed correspondence
+residual grows by more than ``swap_residual_ratio`` while the model-side coverage does not improve,
+i.e. the update moved the candidate to points it explains worse than where it started.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import torch
+
+from refiner.inputs import SceneObservation, candidate_batch
+from refiner.se3_update import apply_local_update
+
+TRIMMED_RESIDUAL = -25
+"""Index in the pooled vector of the trimmed mean |correspondence residual| (radius units)."""
+COVERAGE = -19
+"""Index in the pooled vector of the model-side coverage."""
+
+
+DEFAULT_PASSES = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class RefineOutput:
+    T_cam_part: np.ndarray
+    """(B, 4, 4) refined poses, metres."""
+    confidence: np.ndarray
+    """(B,) in [0, 1]."""
+    residual: np.ndarray
+    """(B, 2) applied correction: translation (m), rotation (rad)."""
+    rejected: np.ndarray
+    """(B,) bool: the instance-swap safeguard kept the coarse pose."""
+    seconds: dict
+    """Wall-clock seconds per stage: crop, features, network (summed over passes)."""
+
+
+def _stats(pooled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    return pooled[:, TRIMMED_RESIDUAL], pooled[:, COVERAGE]
+
+
+@torch.no_grad()
+def refine_scene(net, obs: SceneObservation, T0_cam: np.ndarray, models: list, passes: int = DEFAULT_PASSES,
+                 swap_residual_ratio: float = 1.5, seed: int = 0) -> RefineOutput:
+    """Refine candidates (B, 4, 4) of ``models`` (B) observed in ``obs``; deterministic per ``seed``."""
+    sec = {"crop": 0.0, "features": 0.0, "network": 0.0}
+    T0 = torch.as_tensor(np.asarray(T0_cam), dtype=torch.float32)
+    T, first, conf = T0, None, None
+    for k in range(passes + 1):
+        t = time.perf_counter()
+        inputs, context = candidate_batch(obs, T.double().numpy(), models, seed=seed)
+        sec["crop"] += time.perf_counter() - t
+        t = time.perf_counter()
+        feats = net.features(inputs, context)
+        sec["features"] += time.perf_counter() - t
+        if first is None:
+            first = _stats(feats["pooled"])
+        if k == passes:  # the last crop only checks the safeguard
+            break
+        t = time.perf_counter()
+        xi, conf = net.head(feats)
+        T = apply_local_update(T, xi)
+        sec["network"] += time.perf_counter() - t
+    res0, cov0 = first
+    res1, cov1 = _stats(feats["pooled"])
+    rejected = (res1 > swap_residual_ratio * res0 + 1e-3) & (cov1 <= cov0)
+    T = torch.where(rejected[:, None, None], T0, T)
+    conf = torch.where(rejected, torch.zeros_like(conf), conf)
+    d = torch.linalg.solve(T0.double(), T.double())
+    ang = torch.arccos(((d[:, 0, 0] + d[:, 1, 1] + d[:, 2, 2] - 1) / 2).clamp(-1, 1))
+    residual = torch.stack([d[:, :3, 3].norm(dim=1), ang], dim=1)
+    return RefineOutput(T.double().numpy(), conf.double().numpy(), residual.numpy(), rejected.numpy(), sec)

@@ -1,0 +1,113 @@
+"""``binpick bench refine``: accuracy per refiner on a dataset's proposals, and latency per batch.
+
+Latency is measured on real candidates of the dataset's first image (repeated to fill a batch of
+16 or 64), as the median of ``repeats`` runs, split into crop, features and network for the
+learned refiners (ICP reports one ``solve`` stage). Wall-clock seconds on this process's CPU
+threads (``torch.get_num_threads()``).
+"""
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+BATCHES = (16, 64)
+
+
+def _batch(dataset: Path, estimates, models: dict, size: int):
+    """(observation, T0 (size, 4, 4), models) from the first image with candidates, repeated to ``size``."""
+    from scenarios.bop_read import load_frames, scene_dirs
+    from scenarios.refine_data import scene_observation
+
+    for d in scene_dirs(dataset):
+        for frame in load_frames(d):
+            rows = [e for e in estimates if (e.scene_id, e.im_id) == (frame.scene_id, frame.im_id)]
+            if rows:
+                idx = np.arange(size) % len(rows)
+                return (scene_observation(d, frame), np.array([rows[i].T_cam_part for i in idx]),
+                        [models[rows[i].obj_id] for i in idx])
+    raise ValueError(f"{dataset}: the proposals have no candidates")
+
+
+def net_latency(net, obs, T0, ms, repeats: int, passes: int = 1) -> dict:
+    """Median seconds per stage (crop, features, network) and in total for one batch."""
+    from refiner.inference import refine_scene
+
+    refine_scene(net, obs, T0, ms, passes=passes)  # warm-up
+    runs = [refine_scene(net, obs, T0, ms, passes=passes).seconds for _ in range(repeats)]
+    out = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    out["total"] = statistics.median(sum(r.values()) for r in runs)
+    return out
+
+
+def _icp_latency(obs, T0, ms, repeats: int) -> dict:
+    from refiner.icp import icp_refine
+
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        icp_refine(obs.points_cam, T0, ms)
+        times.append(time.perf_counter() - t)
+    return {"solve": statistics.median(times), "total": statistics.median(times)}
+
+
+def bench_refine(dataset: Path, proposals: str, refiners: list[str], repeats: int = 10,
+                 sweep: dict | None = None) -> dict:
+    """Accuracy summary, latency per batch size (ms) and parameter count per refiner; with ``sweep``
+    ({"atoms": [...], "width": [...]}) also the latency and size of every WaveletKAN configuration."""
+    import torch
+
+    from perception.object_model import load_bop_models
+    from refiner.networks import NetConfig, RefinerNet
+    from scenarios.bop_results import read_results
+    from scenarios.pose_errors import dataset_summary
+    from scenarios.refiner_jobs import dataset_refiner, refine_results
+
+    dataset = Path(dataset)
+    models = load_bop_models(dataset)
+    estimates = read_results(dataset / "proposals" / f"{proposals}.csv", models.keys())
+    batches = {b: _batch(dataset, estimates, models, b) for b in BATCHES}
+    out = {"dataset": str(dataset), "proposals": proposals, "repeats": repeats,
+           "torch_threads": torch.get_num_threads(), "refiners": {}}
+    for name in refiners:
+        refine, net, meta = dataset_refiner(name)
+        refined, _ = refine_results(dataset, estimates, refine, models)
+        row = {"accuracy": dataset_summary(dataset, refined, models)["overall"],
+               "params": sum(p.numel() for p in net.parameters()) if net is not None else 0, "latency_ms": {}}
+        for b, (obs, T0, ms) in batches.items():
+            if net is not None:
+                lat = net_latency(net, obs, T0, ms, repeats)
+            elif name == "icp":
+                lat = _icp_latency(obs, T0, ms, max(1, repeats // 3))
+            else:
+                lat = {"total": 0.0}
+            row["latency_ms"][str(b)] = {k: v * 1000 for k, v in lat.items()}
+        out["refiners"][name] = row
+    if sweep:
+        obs, T0, ms = batches[64]
+        grid = []
+        for a in sweep.get("atoms", [4]):
+            for w in sweep.get("width", [48]):
+                torch.manual_seed(0)
+                net = RefinerNet(NetConfig(atoms=int(a), width=int(w))).eval()
+                lat = net_latency(net, obs, T0, ms, repeats)
+                grid.append({"atoms": int(a), "width": int(w), "params": sum(p.numel() for p in net.parameters()),
+                             "latency_ms_64": {k: v * 1000 for k, v in lat.items()}})
+        out["sweep"] = grid
+    return out
+
+
+def parse_sweep(items: list[str]) -> dict:
+    """``["atoms=1,2,4", "width=32,48"]`` -> {"atoms": [1, 2, 4], "width": [32, 48]}; ValueError names a bad item."""
+    out = {}
+    for item in items:
+        key, _, values = item.partition("=")
+        if key not in ("atoms", "width") or not values:
+            raise ValueError(f"bad --sweep item {item!r}; use atoms=1,2,4,6,8 and/or width=32,48,64,80")
+        try:
+            out[key] = [int(v) for v in values.split(",")]
+        except ValueError:
+            raise ValueError(f"bad --sweep item {item!r}: values must be integers") from None
+    return out

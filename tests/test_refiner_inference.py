@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+import torch
+
+from refiner.checkpoint import load_named, shipped_weights
+from refiner.inference import refine_scene
+from refiner.networks import NetConfig, RefinerNet
+from refiner.registry import LEARNED, net_config
+from tests.test_refiner_training import synthetic_scene
+
+
+class ScriptedHead(torch.nn.Module):
+    """A real feature extractor with a head that applies a given local residual (B, 6)."""
+
+    def __init__(self, xi):
+        super().__init__()
+        self.inner = RefinerNet(NetConfig()).eval()
+        self.xi = torch.as_tensor(xi, dtype=torch.float32)
+
+    def features(self, inputs, context):
+        return self.inner.features(inputs, context)
+
+    def head(self, feats):
+        return self.xi, torch.full((len(self.xi),), 0.9)
+
+
+def _toward_truth(T0, T_gt, gain):
+    """Local residuals moving each candidate ``gain`` of the way to its ground truth (translation only)."""
+    d = np.einsum("bji,bj->bi", T0[:, :3, :3], T_gt[:, :3, 3] - T0[:, :3, 3])
+    return np.hstack([gain * d, np.zeros((len(T0), 3))])
+
+
+def test_swap_safeguard_keeps_corrections_and_rejects_moves_off_the_part():
+    obs, T0, T_gt, models = synthetic_scene()
+    T0 = T_gt.copy()
+    T0[:, :3, 3] += np.array([0.006, -0.004, 0.0])
+    good = refine_scene(ScriptedHead(_toward_truth(T0, T_gt, 1.0)), obs, T0, models)
+    assert not good.rejected.any()
+    assert np.allclose(good.T_cam_part[:, :3, 3], T_gt[:, :3, 3], atol=1e-4)
+    # 18 mm sideways off every part: worse residuals, no better coverage -> the coarse pose is kept
+    away = np.tile([0.018, 0.0, 0.0, 0.0, 0.0, 0.0], (len(T0), 1))
+    bad = refine_scene(ScriptedHead(away), obs, T0, models)
+    assert bad.rejected.mean() >= 0.5
+    assert np.allclose(bad.T_cam_part[bad.rejected], T0[bad.rejected])
+    assert (bad.confidence[bad.rejected] == 0).all()
+    assert set(good.seconds) == {"crop", "features", "network"}
+
+
+def test_second_pass_composes_two_updates():
+    obs, T0, T_gt, models = synthetic_scene()
+    xi = np.tile([0.002, 0.0, 0.0, 0.0, 0.0, 0.01], (len(T0), 1))
+    one = refine_scene(ScriptedHead(xi), obs, T0, models, passes=1, swap_residual_ratio=1e9)
+    two = refine_scene(ScriptedHead(xi), obs, T0, models, passes=2, swap_residual_ratio=1e9)
+    assert np.allclose(one.residual[:, 0], 0.002, atol=1e-5)
+    assert np.allclose(two.residual[:, 0], 0.004, atol=1e-5)
+    assert np.allclose(two.residual[:, 1], 0.02, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", sorted(LEARNED))
+def test_shipped_weights_load_and_refine_deterministically(name):
+    assert shipped_weights(name).exists(), f"no shipped weights for {name}"
+    net, meta = load_named(name)
+    assert meta["config"]["kind"] == net_config(name).kind
+    assert NetConfig(**meta["config"]) == net_config(name)
+    assert meta["provenance"]["refiner"] == name and meta["provenance"]["candidates"] > 1000
+    obs, T0, T_gt, models = synthetic_scene(seed=3)
+    a = refine_scene(net, obs, T0, models)
+    b = refine_scene(load_named(name)[0], obs, T0, models)
+    assert np.array_equal(a.T_cam_part, b.T_cam_part) and np.array_equal(a.confidence, b.confidence)
+    assert (a.residual[:, 0] <= 0.020 * 3 ** 0.5 + 1e-6).all()
