@@ -40,7 +40,8 @@ def _median(xs) -> float:
 
 
 def refiner_summary(picks: list[dict], refined: list[tuple]) -> dict:
-    """Every reported number of one refiner, from its picks and its refined candidates (te, re, ADD-S)."""
+    """Every reported number of one refiner, from its picks and its refined candidates
+    (te mm, re deg, ADD-S mm, confidence)."""
     n, ok = len(picks), sum(p["success"] for p in picks)
     lo, hi = wilson_interval(ok, n)
     fails = Counter(p["cause"] for p in picks if not p["success"])
@@ -57,15 +58,29 @@ def refiner_summary(picks: list[dict], refined: list[tuple]) -> dict:
         calib.append({"confidence_bin": [k / 10, (k + 1) / 10], "picks": len(b),
                       "success": (sum(p["success"] for p in b) / len(b)) if b else None})
     families = sorted({p["family"] for p in picks})
+    conf_err = []
+    for k in range(10):
+        b = [r for r in refined if r[3] is not None and k / 10 <= min(r[3], 0.999999) < (k + 1) / 10]
+        conf_err.append({"confidence_bin": [k / 10, (k + 1) / 10], "candidates": len(b),
+                         "te_mm_median": _median(r[0] for r in b) if b else None})
+    lat = [(p["refine_s"] or 0.0) * 1e3 for p in picks]
+    sweep = []
+    for v in sorted({p["sweep_value"] for p in picks if p.get("sweep_value") is not None}):
+        lv = [p for p in picks if p["sweep_value"] == v]
+        k = sum(p["success"] for p in lv)
+        sweep.append({"value": v, "picks": len(lv), "pick_success": k / len(lv), "pick_success_ci95": list(wilson_interval(k, len(lv)))})
     return {
         "picks": n, "successes": ok, "pick_success": ok / n if n else float("nan"), "pick_success_ci95": [lo, hi],
         "refined_candidates": len(refined),
         "te_mm_median": _median(r[0] for r in refined), "re_deg_median": _median(r[1] for r in refined),
         "adds_mm_median": _median(r[2] for r in refined),
-        "refine_ms_median": _median((p["refine_s"] or 0.0) * 1e3 for p in picks),
+        "refine_ms_median": _median(lat),
+        "refine_ms_p10_p90": [float(np.percentile(lat, 10)), float(np.percentile(lat, 90))] if lat else [None, None],
         "failure_causes": {c: fails.get(c, 0) for c in CAUSES},
         "failure_heat_map": heat,
         "confidence_calibration": calib,
+        "confidence_vs_te_mm": conf_err,
+        "success_by_sweep_level": sweep,
         "success_by_family": {f: sum(p["success"] for p in picks if p["family"] == f) /
                               max(1, sum(p["family"] == f for p in picks)) for f in families},
     }
@@ -76,7 +91,7 @@ def build_report(out_dir: Path) -> Path:
     store = RunStore(out_dir, create=False)
     try:
         config, picks = store.config() or {}, store.picks()
-        refined = store.db.execute("SELECT refiner, te_mm, re_deg, adds_mm FROM candidates WHERE stage='refined' "
+        refined = store.db.execute("SELECT refiner, te_mm, re_deg, adds_mm, confidence FROM candidates WHERE stage='refined' "
                                    "ORDER BY refiner, scene_id, pick_index, key").fetchall()
     finally:
         store.close()
@@ -97,12 +112,33 @@ def build_report(out_dir: Path) -> Path:
         if causes:
             figures.append(bar_chart(rep / f"causes_{r}.png", [c for _, c in causes], [n for n, _ in causes],
                                      f"{r}: failure causes"))
+        bins = [b for b in s["confidence_vs_te_mm"] if b["candidates"]]
+        if bins:
+            figures.append(bar_chart(rep / f"confidence_error_{r}.png",
+                                     [f"conf {b['confidence_bin'][0]:.1f}-{b['confidence_bin'][1]:.1f} (n={b['candidates']})"
+                                      for b in bins], [b["te_mm_median"] for b in bins],
+                                     f"{r}: median te (mm) by confidence", "{:.1f} mm"))
+        if s["success_by_sweep_level"]:
+            lv = s["success_by_sweep_level"]
+            param = (config.get("sweep") or "sweep level")
+            figures.append(bar_chart(rep / f"sweep_{r}.png", [f"{param} = {x['value']:g}" for x in lv],
+                                     [100 * x["pick_success"] for x in lv], f"{r}: pick success (%) by level, 95 % CI",
+                                     "{:.0f} %", [100 * x["pick_success_ci95"][0] for x in lv],
+                                     [100 * x["pick_success_ci95"][1] for x in lv]))
+        fam = s["success_by_family"]
+        if fam:
+            figures.append(bar_chart(rep / f"family_{r}.png", list(fam), [100 * v for v in fam.values()],
+                                     f"{r}: pick success by part family (%)", "{:.0f} %"))
     if refiners:
         S = summary["refiners"]
         figures.insert(0, bar_chart(rep / "pick_success.png", refiners, [100 * S[r]["pick_success"] for r in refiners],
                                     "pick success (%), 95 % CI", "{:.0f} %",
                                     [100 * S[r]["pick_success_ci95"][0] for r in refiners],
                                     [100 * S[r]["pick_success_ci95"][1] for r in refiners]))
+        figures.insert(1, bar_chart(rep / "latency.png", refiners, [S[r]["refine_ms_median"] for r in refiners],
+                                    "refinement latency per frame (ms): median, 10-90 %", "{:.1f} ms",
+                                    [S[r]["refine_ms_p10_p90"][0] for r in refiners],
+                                    [S[r]["refine_ms_p10_p90"][1] for r in refiners]))
     (rep / "summary.json").write_text(json.dumps(summary, indent=1))
     index = rep / "index.html"
     index.write_text(_page(summary, refiners, figures))

@@ -74,7 +74,8 @@ def bench_refine(dataset: Path, proposals: str, refiners: list[str], repeats: in
     for name in refiners:
         refine, net, meta = dataset_refiner(name)
         refined, _ = refine_results(dataset, estimates, refine, models)
-        row = {"accuracy": dataset_summary(dataset, refined, models)["overall"],
+        summary = dataset_summary(dataset, refined, models)
+        row = {"accuracy": {k: summary[k] for k in ("overall", "refinement_cases")},
                "params": sum(p.numel() for p in net.parameters()) if net is not None else 0, "latency_ms": {}}
         for b, (obs, T0, ms) in batches.items():
             if net is not None:

@@ -1,7 +1,7 @@
 """Pick campaigns: scenes x refiners, run by a local process pool or Ray, stored in a run store.
 
 Scene ``k`` of a campaign with seed ``S`` is built from ``scene_seed(S, k)`` and everything in a
-pick session is seeded from it, so the results are the same for any number of workers and either
+pick session is seeded from it (a scenario with a sweep runs those scenes at every level), so the results are the same for any number of workers and either
 backend; every refiner of a comparison sees the same scenes (paired). Finished scenes are skipped
 on a re-run. Only this process writes the store, one transaction per finished scene.
 """
@@ -37,16 +37,19 @@ class CampaignSpec:
         blob = json.dumps(dataclasses.asdict(s), sort_keys=True, default=str).encode()
         return {"scenario": s.name, "scenario_sha256": hashlib.sha256(blob).hexdigest()[:16],
                 "refiners": list(self.refiners), "scenes": self.scenes, "seed": self.seed, "tool": self.tool,
-                "max_picks": self.max_picks}
+                "max_picks": self.max_picks, "sweep": s.sweep.parameter or None,
+                "sweep_values": list(s.sweep.values)}
 
 
 def _run_scene(job: tuple) -> tuple[str, int, dict, float]:
-    scenario, refiner_name, scene_id, seed, tool, max_picks = job
+    scenario, refiner_name, scene_id, scenes, seed, tool, max_picks = job
     from scenarios.live_refiner import pick_refiner
     from scenarios.pick_session import pick_scene
 
     t0 = time.perf_counter()
-    record = pick_scene(load_scenario(scenario), scene_seed(seed, scene_id), pick_refiner(refiner_name), tool, max_picks)
+    value, level = load_scenario(scenario).sweep_levels()[scene_id // scenes]
+    record = pick_scene(level, scene_seed(seed, scene_id % scenes), pick_refiner(refiner_name), tool, max_picks)
+    record["sweep_value"] = value
     return refiner_name, scene_id, record, time.perf_counter() - t0
 
 
@@ -95,8 +98,9 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int = 1, progress=N
         pick_refiner(name)
     store = RunStore(out_dir, spec.config(s))
     done = store.done()
-    jobs = [(spec.scenario, r, k, spec.seed, spec.tool, spec.max_picks)
-            for k in range(spec.scenes) for r in spec.refiners if (r, k) not in done]
+    # scene id = level x scenes + k: every level re-uses the piles' seeds (paired across levels too)
+    jobs = [(spec.scenario, r, k, spec.scenes, spec.seed, spec.tool, spec.max_picks)
+            for k in range(spec.scenes * len(s.sweep_levels())) for r in spec.refiners if (r, k) not in done]
     if progress is not None:
         progress.update(len(done))
     picks = successes = 0

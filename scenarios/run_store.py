@@ -15,14 +15,14 @@ SCHEMA = """
 CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS scenes (
     refiner TEXT NOT NULL, scene_id INTEGER NOT NULL, seed INTEGER NOT NULL, parts INTEGER NOT NULL,
-    occupancy REAL NOT NULL, picks INTEGER NOT NULL, seconds REAL NOT NULL,
+    occupancy REAL NOT NULL, picks INTEGER NOT NULL, seconds REAL NOT NULL, sweep_value REAL,
     PRIMARY KEY (refiner, scene_id));
 CREATE TABLE IF NOT EXISTS picks (
     refiner TEXT NOT NULL, scene_id INTEGER NOT NULL, pick_index INTEGER NOT NULL,
     part TEXT NOT NULL, family TEXT NOT NULL, zone TEXT NOT NULL, occupancy REAL NOT NULL,
     tool TEXT NOT NULL, success INTEGER NOT NULL, cause TEXT NOT NULL,
     te_mm REAL, re_deg REAL, adds_mm REAL, coarse_te_mm REAL, coarse_re_deg REAL, confidence REAL,
-    render_s REAL, propose_s REAL, refine_s REAL, plan_s REAL, execute_s REAL,
+    render_s REAL, propose_s REAL, refine_s REAL, plan_s REAL, execute_s REAL, sweep_value REAL,
     PRIMARY KEY (refiner, scene_id, pick_index));
 CREATE TABLE IF NOT EXISTS candidates (
     refiner TEXT NOT NULL, scene_id INTEGER NOT NULL, pick_index INTEGER NOT NULL, key INTEGER NOT NULL,
@@ -32,7 +32,7 @@ CREATE TABLE IF NOT EXISTS candidates (
 """
 PICK_COLUMNS = ("refiner", "scene_id", "pick_index", "part", "family", "zone", "occupancy", "tool", "success",
                 "cause", "te_mm", "re_deg", "adds_mm", "coarse_te_mm", "coarse_re_deg", "confidence",
-                "render_s", "propose_s", "refine_s", "plan_s", "execute_s")
+                "render_s", "propose_s", "refine_s", "plan_s", "execute_s", "sweep_value")
 
 
 class StoreError(ValueError):
@@ -94,7 +94,7 @@ class RunStore:
                     refiner, scene_id, p["pick_index"], p["part"], p["family"], p["zone"], p["occupancy"], p["tool"],
                     int(p["success"]), p["cause"], p["te_mm"], p["re_deg"], p["adds_mm"], p["coarse_te_mm"],
                     p["coarse_re_deg"], p["confidence"], sec.get("render"), sec.get("propose"), sec.get("refine"),
-                    sec.get("plan"), sec.get("execute")))
+                    sec.get("plan"), sec.get("execute"), record.get("sweep_value")))
             for f in record["frames"]:
                 for c in f["candidates"]:
                     base = (refiner, scene_id, f["pick_index"], c["key"], c["part"])
@@ -117,8 +117,9 @@ class RunStore:
                                     (refiner, scene_id, p["pick_index"], key, c["part"], "executed", p["te_mm"],
                                      p["re_deg"], p["adds_mm"], p["confidence"], int(p["success"]), p["cause"]))
             occ = picks[0]["occupancy"] if picks else 0.0
-            self.db.execute("INSERT INTO scenes VALUES (?,?,?,?,?,?,?)",
-                            (refiner, scene_id, record["seed"], record.get("parts", 0), occ, len(picks), seconds))
+            self.db.execute("INSERT INTO scenes VALUES (?,?,?,?,?,?,?,?)",
+                            (refiner, scene_id, record["seed"], record.get("parts", 0), occ, len(picks), seconds,
+                             record.get("sweep_value")))
 
     def picks(self) -> list[dict]:
         """Every pick, ordered by refiner, scene and pick index."""

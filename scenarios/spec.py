@@ -86,6 +86,13 @@ class DetectorSection:
 
 
 @dataclasses.dataclass(frozen=True)
+class SweepSection:
+    parameter: str = _f("", "a numeric scenario key swept by a campaign, e.g. 'parts.fill_ratio' (occupancy), "
+                            "'bin.depth_mm', 'sensor.global_dropout', 'detector.min_visib_fract' (visibility)")
+    values: tuple = _f((), "the levels; each is checked like the key itself")
+
+
+@dataclasses.dataclass(frozen=True)
 class Scenario:
     name: str = _f("unnamed", "scenario name")
     description: str = _f("", "one line shown by 'binpick scenarios'")
@@ -95,12 +102,25 @@ class Scenario:
     sensor: SensorSection = dataclasses.field(default_factory=SensorSection, metadata={"doc": "sensor model"})
     detector: DetectorSection = dataclasses.field(default_factory=DetectorSection,
                                                   metadata={"doc": "how the detector's segmentation fails"})
+    sweep: SweepSection = dataclasses.field(default_factory=SweepSection,
+                                            metadata={"doc": "one parameter a campaign runs at every level"})
     source: str = _f("<defaults>", "file the scenario came from")
 
     def custom_mesh_paths(self) -> list[Path]:
         """Absolute paths of ``parts.custom_meshes`` (relative entries are taken from the file's folder)."""
         base = Path(self.source).parent if self.source != "<defaults>" else Path.cwd()
         return [(base / p).resolve() for p in self.parts.custom_meshes]
+
+    def sweep_levels(self) -> list[tuple[float | None, "Scenario"]]:
+        """(value, scenario at that value) per sweep level; [(None, self)] without a sweep."""
+        if not self.sweep.parameter:
+            return [(None, self)]
+        section, key = self.sweep.parameter.split(".")
+        out = []
+        for v in self.sweep.values:
+            sub = dataclasses.replace(getattr(self, section), **{key: type(getattr(getattr(self, section), key))(v)})
+            out.append((float(v), dataclasses.replace(self, **{section: sub}, sweep=SweepSection())))
+        return out
 
     def expanded_mix(self) -> list[str]:
         """Part names of the mix, groups expanded, duplicates removed, order kept."""
@@ -182,9 +202,32 @@ def _validate(s: Scenario, where: str) -> None:
                             f"got count = {s.parts.count}, fill_ratio = {s.parts.fill_ratio}")
     if 0 < s.parts.fill_ratio < 0.05:
         raise ScenarioError(f"{where}: parts.fill_ratio = {s.parts.fill_ratio} is out of range; allowed 0.05 to 0.95")
+    _validate_sweep(s, where)
     if s.sensor.incidence_dropout_full_deg <= s.sensor.incidence_dropout_start_deg:
         raise ScenarioError(f"{where}: sensor.incidence_dropout_full_deg = {s.sensor.incidence_dropout_full_deg} "
                             f"must exceed sensor.incidence_dropout_start_deg = {s.sensor.incidence_dropout_start_deg}")
+
+
+SWEEPABLE = ("bin", "parts", "camera", "sensor", "detector")
+
+
+def _validate_sweep(s: Scenario, where: str) -> None:
+    sw = s.sweep
+    if not sw.parameter and not sw.values:
+        return
+    section, _, key = sw.parameter.partition(".")
+    sec = getattr(s, section, None) if section in SWEEPABLE else None
+    fields = {f.name: f for f in dataclasses.fields(sec)} if sec is not None else {}
+    hints = typing.get_type_hints(type(sec)) if sec is not None else {}
+    if key not in fields or hints[key] not in (int, float):
+        raise ScenarioError(f"{where}: sweep.parameter = {sw.parameter!r} is not a numeric scenario key; "
+                            f"use SECTION.KEY with SECTION one of {', '.join(SWEEPABLE)}, e.g. 'parts.fill_ratio'")
+    if not sw.values:
+        raise ScenarioError(f"{where}: sweep.values is empty; list the levels of {sw.parameter}")
+    for v in sw.values:
+        _check_value(where, f"sweep.values entry of {sw.parameter}", v, fields[key], hints[key])
+    for v, level in s.sweep_levels():
+        _validate(level, f"{where} (sweep level {sw.parameter} = {v})")
 
 
 def parse_scenario(text: str, where: str = "<string>") -> Scenario:

@@ -59,6 +59,27 @@ def test_ray_and_local_give_identical_picks(tiny, serial_run, tmp_path):
     assert picks_of(tmp_path) == picks_of(serial_run)
 
 
+def test_a_sweep_runs_every_level_on_the_same_piles(tiny, serial_run, tmp_path):
+    import json
+
+    from reports.report import build_report
+
+    swept = tmp_path / "swept.toml"
+    swept.write_text(open(tiny).read() + '[sweep]\nparameter = "sensor.global_dropout"\nvalues = [0.0, 0.3]\n')
+    out = tmp_path / "run"
+    run_campaign(CampaignSpec(str(swept), ("oracle",), 1, 7, max_picks=2), out, workers=1).close()
+    picks = picks_of(out)
+    assert sorted({(p["scene_id"], p["sweep_value"]) for p in picks}) == [(0, 0.0), (1, 0.3)]
+    strip = lambda rows: [{k: v for k, v in p.items() if k != "sweep_value"} for p in rows]  # noqa: E731
+    # level 0.0 is the unswept scenario (dropout 0 is the default): the same pile gives the same picks
+    assert strip([p for p in picks if p["scene_id"] == 0]) == strip([p for p in picks_of(serial_run) if p["scene_id"] == 0])
+    summary = json.loads((build_report(out).parent / "summary.json").read_text())
+    levels = summary["refiners"]["oracle"]["success_by_sweep_level"]
+    assert [lv["value"] for lv in levels] == [0.0, 0.3]
+    assert sum(lv["picks"] for lv in levels) == len(picks)
+    assert summary["config"]["sweep"] == "sensor.global_dropout"
+
+
 def test_unknown_backend_is_refused_before_any_work(tiny, tmp_path):
     from scenarios.campaign import BackendError
 
@@ -133,7 +154,8 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     index = build_report(serial_run)
     rep = index.parent
     page = index.read_text()
-    for img in ("pick_success.png", "heat_oracle.png"):
+    for img in ("pick_success.png", "latency.png", "heat_oracle.png", "confidence_error_oracle.png",
+                "family_oracle.png"):
         assert (rep / img).stat().st_size > 0 and img in page
     summary = json.loads((rep / "summary.json").read_text())
     picks = picks_of(serial_run)
@@ -145,6 +167,12 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     cells = sum(c["picks"] for z in s["failure_heat_map"].values() for c in z.values())
     assert cells == len(picks)
     assert summary["config"]["refiners"] == ["oracle"]
+    fams = {p["family"] for p in picks}
+    assert set(s["success_by_family"]) == fams
+    for f in fams:
+        mine = [p for p in picks if p["family"] == f]
+        assert s["success_by_family"][f] == sum(p["success"] for p in mine) / len(mine)
+    assert sum(b["candidates"] for b in s["confidence_vs_te_mm"]) == s["refined_candidates"]
 
 
 def test_wilson_interval_known_values():

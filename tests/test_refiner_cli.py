@@ -79,3 +79,49 @@ def test_icp_baseline_refines_perturbed_proposals(dataset):
     assert all(c["residual_t_mm"] <= 20.0 + 1e-6 for c in side["candidates"])  # bounded: no divergence
     r = cli("refine", dataset, "--proposals", "perturbed")
     assert r.returncode == 2 and "--checkpoint" in r.stderr
+
+
+def test_bench_refine_reports_accuracy_latency_split_and_sweep(dataset):
+    r = cli("bench", "refine", dataset, "--proposals", "perturbed", "--refiners", "none,waveletkan-compact",
+            "--repeats", "2", "--sweep", "atoms=1,4", "width=16", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    none, wk = out["refiners"]["none"], out["refiners"]["waveletkan-compact"]
+    assert none["params"] == 0 and wk["params"] > 1000
+    assert none["accuracy"]["overall"]["count"] == wk["accuracy"]["overall"]["count"] > 3
+    assert "refinement_cases" in wk["accuracy"]
+    for b in ("16", "64"):
+        lat = wk["latency_ms"][b]
+        assert set(lat) == {"crop", "features", "network", "total"} and lat["total"] > 0
+        assert abs(lat["crop"] + lat["features"] + lat["network"] - lat["total"]) < 0.5 * lat["total"]
+    grid = out["sweep"]
+    assert [(g["atoms"], g["width"]) for g in grid] == [(1, 16), (4, 16)] and grid[0]["params"] < grid[1]["params"]
+    r = cli("bench", "refine", dataset, "--sweep", "depth=3")
+    assert r.returncode == 2 and "atoms=" in r.stderr
+
+
+def test_generated_training_data_is_cached_and_never_holds_held_out_parts(tmp_path, monkeypatch):
+    import scenarios.scene
+    import scenarios.training_data as td
+    from scenarios.spec import ScenarioError
+
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "cache"))
+    path = tmp_path / "train.toml"
+    path.write_text(SCENARIO.replace("count = 8", "count = 4"))
+    ds = td.generated_dataset(str(path), 1, 3)
+    assert (ds / "DONE").exists() and (ds / "proposals" / "detector.csv").exists()
+    data, prov = td.cached_training_set([ds], seed=3)
+    assert data["T0"].shape[0] == prov["candidates"] > 10
+
+    def no_simulation(*a, **k):
+        raise AssertionError("the cached dataset was simulated again")
+
+    monkeypatch.setattr(scenarios.scene, "build_scene", no_simulation)
+    monkeypatch.setattr("scenarios.refiner_jobs.build_training_set", no_simulation)
+    assert td.generated_dataset(str(path), 1, 3) == ds
+    again, _ = td.cached_training_set([ds], seed=3)
+    assert again["T0"].shape == data["T0"].shape
+    held = tmp_path / "held.toml"
+    held.write_text(SCENARIO.replace('mix = ["seen"]', 'mix = ["held-out"]'))
+    with pytest.raises(ScenarioError, match="held-out"):
+        td.generated_dataset(str(held), 1, 3)

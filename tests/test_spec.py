@@ -61,3 +61,20 @@ def test_custom_mesh_in_scenario(tmp_path):
     assert s.expanded_mix() == ["my_part", "u_bracket"]
     with pytest.raises(ScenarioError, match="custom_meshes"):
         parse_scenario('[parts]\ncount = 2\ncustom_meshes = ["nothere.stl"]\n', str(tmp_path / "s.toml"))
+
+
+def test_sweep_levels_and_bad_sweeps():
+    base = load_scenario("dense").source
+    text = open(base).read()
+    s = parse_scenario(text + '\n[sweep]\nparameter = "bin.depth_mm"\nvalues = [120, 200]\n', "swept.toml")
+    levels = s.sweep_levels()
+    assert [v for v, _ in levels] == [120.0, 200.0]
+    assert [lv.bin.depth_mm for _, lv in levels] == [120.0, 200.0]
+    assert all(lv.parts == s.parts and not lv.sweep.parameter for _, lv in levels)
+    assert load_scenario("dense").sweep_levels() == [(None, load_scenario("dense"))]
+    for sweep, words in (('parameter = "sensor.clean"\nvalues = [1]', ["sensor.clean", "numeric"]),
+                         ('parameter = "bin.depth_mm"\nvalues = [500]', ["depth_mm", "500", "80 to 360"]),
+                         ('parameter = "parts.fill_ratio"\nvalues = []', ["empty"])):
+        with pytest.raises(ScenarioError) as e:
+            parse_scenario(text + "\n[sweep]\n" + sweep, "swept.toml")
+        assert all(w in str(e.value) for w in words), str(e.value)
