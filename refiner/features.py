@@ -6,9 +6,14 @@ vector per candidate for the network head. Everything is batched over candidates
 tau is a tensor so that it can be learned.
 
 Eq. 2 as printed multiplies numerator and denominator by the same c_i, which cancels; the
-reliability c_i therefore weights point i in the pooled statistics instead (the design's
+reliability therefore weights point i in the pooled statistics instead (the design's
 "confidence-weighted correspondence"), while the softmax over model points j gives the soft
-neighbourhood alpha_ij = softmax_j(-||p_i - q_j||^2 / tau^2).
+neighbourhood alpha_ij = softmax_j(-||p_i - q_j||^2 / tau^2). The weight of point i is its sensor
+confidence times its agreement with the model, exp(-(d_i / tau)^2) with d_i its distance to the
+nearest model point: at T0, often more than half of a dense pile's crop is neighbours, bin and
+floor, and unweighted pooled statistics carry almost no pose signal (measured: on the perturbed
+proposals of 8 dense scenes a WaveletKAN trained on 40 scenes took te 8.83 -> 8.68 mm without
+the agreement factor and 8.83 -> 7.66 mm with it).
 """
 from __future__ import annotations
 
@@ -58,6 +63,11 @@ def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, 
     return alpha, alpha @ q, d2.min(dim=-1).values.clamp_min(0).sqrt()
 
 
+def inlier_weight(d_m: torch.Tensor, tau_m: torch.Tensor) -> torch.Tensor:
+    """Geometric agreement exp(-(d / tau)^2) of observed points d_m (metres) from the model surface."""
+    return torch.exp(-(d_m / tau_m).pow(2))
+
+
 def _wmean(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return (x * w[..., None]).sum(1) / w.sum(1, keepdim=True).clamp_min(1e-6)
 
@@ -81,7 +91,10 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
 
     ``point_f``: :func:`point_features` of ``c`` when already computed."""
     f = point_features(c, tau_m, hard) if point_f is None else point_f
-    w = c.valid.to(f.dtype) * (c.confidence if confidence_weighted else 1.0)
+    w = c.valid.to(f.dtype)
+    if confidence_weighted:
+        near_m = f[..., 8] * c.radius_m[:, None]
+        w = w * c.confidence * inlier_weight(near_m, tau_m)
     mean = _wmean(f, w)
     std = _wmean((f - mean[:, None]).pow(2), w).clamp_min(1e-12).sqrt()
     res = f[..., -1]  # |residual| / radius

@@ -263,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", type=int, default=150, help="simulated training scenes (cached; default 150)")
     p.add_argument("--scenario", default="training", help="the training scenario (seen parts only)")
     p.add_argument("--data", default=None, help="instead of --scenes: comma-separated BOP dataset folders")
-    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--seed", type=int, default=1000, help="scene generation and training seed")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_train)
