@@ -7,8 +7,12 @@ poses and refines again, the paper's optional second pass.
 Instance-swap safeguard: a correction may slide a candidate onto a touching neighbour. After the
 last pass the refined pose's correspondence statistics are compared with the coarse pose's; the
 refinement is rejected (the coarse pose is kept, confidence 0) when the trimmed correspondence
-residual grows by more than ``swap_residual_ratio`` while the model-side coverage does not improve,
-i.e. the update moved the candidate to points it explains worse than where it started.
+residual grows by more than ``swap_residual_ratio`` (default 1: any growth) while the model-side
+coverage does not improve, i.e. the update moved the candidate to points it explains worse than
+where it started. Measured on the detector proposals of 20 dense scenes (waveletkan): tolerance 1.5
+rejected 8 % and left median te at 2.92 mm (coarse 2.19); tolerance 1.0 rejected 46 % (mostly
+converged fits the net would have moved) and gave 2.32 mm; on the perturbed proposals it rejected
+15 % and changed nothing (6.37 mm either way).
 """
 from __future__ import annotations
 
@@ -50,7 +54,7 @@ def _stats(pooled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 @torch.no_grad()
 def refine_scene(net, obs: SceneObservation, T0_cam: np.ndarray, models: list, passes: int = DEFAULT_PASSES,
-                 swap_residual_ratio: float = 1.5, seed: int = 0) -> RefineOutput:
+                 swap_residual_ratio: float = 1.0, seed: int = 0) -> RefineOutput:
     """Refine candidates (B, 4, 4) of ``models`` (B) observed in ``obs``; deterministic per ``seed``."""
     sec = {"crop": 0.0, "features": 0.0, "network": 0.0}
     T0 = torch.as_tensor(np.asarray(T0_cam), dtype=torch.float32)
@@ -73,8 +77,9 @@ def refine_scene(net, obs: SceneObservation, T0_cam: np.ndarray, models: list, p
     res0, cov0 = first
     res1, cov1 = _stats(feats["pooled"])
     rejected = (res1 > swap_residual_ratio * res0 + 1e-3) & (cov1 <= cov0)
+    rejected |= ~torch.isfinite(T).flatten(1).all(dim=1) | ~torch.isfinite(conf)  # never return a NaN pose
     T = torch.where(rejected[:, None, None], T0, T)
-    conf = torch.where(rejected, torch.zeros_like(conf), conf)
+    conf = torch.where(rejected, torch.zeros_like(conf), conf.nan_to_num(0.0))
     d = torch.linalg.solve(T0.double(), T.double())
     ang = torch.arccos(((d[:, 0, 0] + d[:, 1, 1] + d[:, 2, 2] - 1) / 2).clamp(-1, 1))
     residual = torch.stack([d[:, :3, 3].norm(dim=1), ang], dim=1)

@@ -63,7 +63,9 @@ class PointAttention(nn.Module):
                                   nn.Linear(2 * width, width), nn.SiLU(), nn.LayerNorm(width))
 
     def forward(self, pooled: torch.Tensor, points: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        h = self.encoder(self.embed(points), src_key_padding_mask=~valid)
+        pad = ~valid
+        pad[:, 0] &= valid.any(dim=1)  # an empty crop attends to its first (zero) token, not to nothing (NaN)
+        h = self.encoder(self.embed(points), src_key_padding_mask=pad)
         m = valid[..., None].to(h.dtype)
         mean = (h * m).sum(1) / m.sum(1).clamp_min(1.0)
         peak = h.masked_fill(~valid[..., None], -1e4).max(1).values

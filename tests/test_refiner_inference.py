@@ -68,3 +68,14 @@ def test_shipped_weights_load_and_refine_deterministically(name):
     b = refine_scene(load_named(name)[0], obs, T0, models)
     assert np.array_equal(a.T_cam_part, b.T_cam_part) and np.array_equal(a.confidence, b.confidence)
     assert (a.residual[:, 0] <= 0.020 * 3 ** 0.5 + 1e-6).all()
+
+
+@pytest.mark.parametrize("kind", ["waveletkan", "mlp", "transformer"])
+def test_a_candidate_with_an_empty_crop_keeps_its_pose(kind):
+    obs, T0, T_gt, models = synthetic_scene()
+    T0 = T0.copy()
+    T0[0, :3, 3] = [2.0, 2.0, 3.0]  # nowhere near the cloud: no point in its box
+    torch.manual_seed(0)
+    out = refine_scene(RefinerNet(NetConfig(kind=kind)).eval(), obs, T0, models)
+    assert np.isfinite(out.T_cam_part).all() and np.isfinite(out.confidence).all()
+    assert np.allclose(out.T_cam_part[0], T0[0], atol=1e-5)
