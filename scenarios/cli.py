@@ -201,11 +201,11 @@ def cmd_bench(args) -> int:
         except ValueError as e:
             raise UsageError(str(e)) from None
         result = bench_refine(Path(args.dataset), args.proposals, args.refiners.split(","),
-                              repeats=args.repeats if args.repeats != 3 else 10, sweep=sweep)
+                              repeats=args.repeats or 10, sweep=sweep)
     elif args.what == "pick":
         result = bench_pick(args.scenario, picks=args.picks, seed=args.seed, refiner=args.refiner)
     elif args.what == "scene":
-        result = bench_scene(args.scenario, repeats=args.repeats, seed=args.seed)
+        result = bench_scene(args.scenario, repeats=args.repeats or 3, seed=args.seed)
     else:
         raise UsageError(f"unknown benchmark {args.what!r}; available: scene, pick, refine")
     if args.json:
@@ -326,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("what", choices=["scene", "pick", "refine"])
     p.add_argument("dataset", nargs="?", default=None, help="bench refine: a BOP dataset with proposals")
     p.add_argument("--scenario", default="dense")
-    p.add_argument("--repeats", type=int, default=3, help="repeated runs (bench refine: 10 unless given)")
+    p.add_argument("--repeats", type=int, default=None, help="repeated runs (default: scene 3, refine 10)")
     p.add_argument("--proposals", default="detector", help="bench refine: SOURCE of DATASET/proposals/SOURCE.csv")
     p.add_argument("--refiners", default="none,icp,mlp,transformer,waveletkan", help="bench refine: names")
     p.add_argument("--sweep", nargs="*", default=None, help="bench refine: atoms=1,2,4,6,8 width=32,48,64,80")
