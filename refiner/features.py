@@ -10,10 +10,10 @@ reliability therefore weights point i in the pooled statistics instead (the desi
 "confidence-weighted correspondence"), while the softmax over model points j gives the soft
 neighbourhood alpha_ij = softmax_j(-||p_i - q_j||^2 / tau^2). The weight of point i is its sensor
 confidence times its agreement with the model, exp(-(d_i / tau)^2) with d_i its distance to the
-nearest model point: at T0, often more than half of a dense pile's crop is neighbours, bin and
-floor, and unweighted pooled statistics carry almost no pose signal (measured: on the perturbed
-proposals of 8 dense scenes a WaveletKAN trained on 40 scenes took te 8.83 -> 8.68 mm without
-the agreement factor and 8.83 -> 7.66 mm with it).
+nearest model point: even at the true pose, often more than half of a dense pile's crop is
+neighbours, bin and floor, which unweighted pooled statistics average in. The
+``waveletkan-no-soft-corr`` ablation (hard neighbours, unweighted pooling) measures what it is
+worth: see the README's refiner table.
 """
 from __future__ import annotations
 

@@ -22,6 +22,7 @@ import time
 import numpy as np
 import torch
 
+from cell import pose_metrics as pm
 from refiner.inputs import SceneObservation, candidate_batch
 from refiner.se3_update import apply_local_update
 
@@ -29,8 +30,6 @@ TRIMMED_RESIDUAL = -25
 """Index in the pooled vector of the trimmed mean |correspondence residual| (radius units)."""
 COVERAGE = -19
 """Index in the pooled vector of the model-side coverage."""
-
-
 DEFAULT_PASSES = 1
 
 
@@ -80,7 +79,10 @@ def refine_scene(net, obs: SceneObservation, T0_cam: np.ndarray, models: list, p
     rejected |= ~torch.isfinite(T).flatten(1).all(dim=1) | ~torch.isfinite(conf)  # never return a NaN pose
     T = torch.where(rejected[:, None, None], T0, T)
     conf = torch.where(rejected, torch.zeros_like(conf), conf.nan_to_num(0.0))
-    d = torch.linalg.solve(T0.double(), T.double())
-    ang = torch.arccos(((d[:, 0, 0] + d[:, 1, 1] + d[:, 2, 2] - 1) / 2).clamp(-1, 1))
-    residual = torch.stack([d[:, :3, 3].norm(dim=1), ang], dim=1)
-    return RefineOutput(T.double().numpy(), conf.double().numpy(), residual.numpy(), rejected.numpy(), sec)
+    T_out, T_in = T.double().numpy(), T0.double().numpy()
+    return RefineOutput(T_out, conf.double().numpy(), applied_correction(T_in, T_out), rejected.numpy(), sec)
+
+
+def applied_correction(T0: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(B, 2) size of the change from T0 to T (B, 4, 4): translation (m), rotation angle (rad)."""
+    return np.column_stack([pm.te(T, T0), pm.re(T, T0)])

@@ -70,7 +70,7 @@ def bench_refine(dataset: Path, proposals: str, refiners: list[str], repeats: in
     estimates = read_results(dataset / "proposals" / f"{proposals}.csv", models.keys())
     batches = {b: _batch(dataset, estimates, models, b) for b in BATCHES}
     out = {"dataset": str(dataset), "proposals": proposals, "repeats": repeats,
-           "torch_threads": torch.get_num_threads(), "refiners": {}}
+           "torch_threads": torch.get_num_threads(), "cloud_points": len(batches[64][0].points_cam), "refiners": {}}
     for name in refiners:
         refine, net, meta = dataset_refiner(name)
         refined, _ = refine_results(dataset, estimates, refine, models)

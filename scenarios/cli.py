@@ -137,6 +137,7 @@ def cmd_train(args) -> int:
     from scenarios.training_data import cached_training_set, generated_dataset
 
     cfg = net_config(args.refiner)
+    t_start = time.perf_counter()
     if args.data:
         datasets = [Path(d) for d in args.data.split(",")]
     else:
@@ -145,20 +146,25 @@ def cmd_train(args) -> int:
         progress = _progress(args.scenes, "simulated scenes")
         datasets = [generated_dataset(args.scenario, args.scenes, args.seed, progress=progress)]
         progress.close()
+    t_data = time.perf_counter()
     n_scenes = sum(len(scene_dirs(d)) for d in datasets)
     progress = _progress(n_scenes, "scenes -> candidates")
     data, provenance = cached_training_set(datasets, seed=args.seed, progress=progress)
     progress.close()
+    t_train = time.perf_counter()
     torch.manual_seed(args.seed)
     net = RefinerNet(cfg)
     progress = _progress(args.epochs, "epochs")
     history = train(net, data, epochs=args.epochs, seed=args.seed, progress=progress)
     progress.close()
+    t_end = time.perf_counter()
     provenance.update(refiner=args.refiner, epochs=args.epochs, final_loss=history[-1],
                       scenario=None if args.data else args.scenario)
     digest = save_checkpoint(Path(args.out), net, provenance)
     print(f"trained {args.refiner} on {provenance['candidates']} candidates from {n_scenes} scenes; "
           f"final ADD-S {history[-1]['adds'] * 1000:.2f} mm; wrote {args.out} (sha256 {digest[:12]})")
+    print(f"seconds: scenes {t_data - t_start:.0f} (0 when cached), candidates {t_train - t_data:.0f}, "
+          f"training {t_end - t_train:.0f}")
     return 0
 
 

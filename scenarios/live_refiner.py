@@ -22,11 +22,11 @@ class LiveRefiner:
     """Refines (B, 4, 4) camera-frame candidate poses of one frame."""
 
     def __init__(self, name: str, checkpoint: Path | None = None):
-        self.name, self.net = name, None
-        if name in LEARNED:
-            from refiner.checkpoint import load_named
+        self.name, self.net, self.fn = name, None, None
+        if name not in ("none", "oracle"):
+            from scenarios.refiner_jobs import dataset_refiner
 
-            self.net, self.meta = load_named(name, checkpoint)
+            self.fn, self.net, self.meta = dataset_refiner(name, checkpoint)
 
     def refine(self, obs, T0_cam: np.ndarray, models: list, T_gt_cam: np.ndarray, scores: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, float]:
@@ -38,15 +38,8 @@ class LiveRefiner:
             T, conf = T0_cam.copy(), np.asarray(scores, float)
         elif self.name == "oracle":
             T, conf = T_gt_cam.copy(), np.ones(len(T0_cam))
-        elif self.name == "icp":
-            from refiner.icp import icp_refine
-
-            T, conf = icp_refine(obs.points_cam, T0_cam, models)
         else:
-            from refiner.inference import refine_scene
-
-            out = refine_scene(self.net, obs, T0_cam, models)
-            T, conf = out.T_cam_part, out.confidence
+            T, conf, _ = self.fn(obs, T0_cam, models)
         return T, conf, time.perf_counter() - t0
 
 
@@ -58,7 +51,7 @@ def pick_refiner(name: str, checkpoint: Path | None = None) -> LiveRefiner:
 
 
 def available_refiners() -> list[str]:
-    """Names usable right now: ``none``, ``oracle`` and every learned refiner with shipped weights."""
+    """Names usable right now: ``none``, ``oracle``, ``icp`` and every learned refiner with shipped weights."""
     from refiner.checkpoint import shipped_weights
 
     return ["none", "oracle", "icp"] + [n for n in LEARNED if shipped_weights(n).exists()]

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from perception.object_model import load_bop_models
-from refiner.inference import DEFAULT_PASSES, refine_scene
+from refiner.inference import DEFAULT_PASSES, applied_correction, refine_scene
 from refiner.training import concat_samples, make_samples
 from scenarios.bop_read import load_frames, scene_dirs
 from scenarios.bop_results import Estimate, read_results
@@ -50,9 +50,7 @@ def icp_refiner(obs, T0, ms):
     from refiner.icp import icp_refine
 
     T, conf = icp_refine(obs.points_cam, T0, ms)
-    d = np.linalg.inv(T0) @ T
-    ang = np.arccos(np.clip((np.trace(d[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1))
-    return T, conf, np.column_stack([np.linalg.norm(d[:, :3, 3], axis=1), ang])
+    return T, conf, applied_correction(T0, T)
 
 
 DATASET_REFINERS = ("none", "icp")
@@ -66,8 +64,9 @@ def none_refiner(obs, T0, ms):
 
 
 def dataset_refiner(name: str, checkpoint: Path | None = None, passes: int = DEFAULT_PASSES):
-    """(refine function, network or None, metadata) for refiner ``name`` on BOP datasets:
-    ``none``, ``icp``, or a learned refiner from ``checkpoint`` or its shipped weights."""
+    """(refine function, network or None, metadata) for refiner ``name``: ``none``, ``icp``, or a
+    learned refiner from ``checkpoint`` or its shipped weights. Used for datasets and, through
+    :class:`scenarios.live_refiner.LiveRefiner`, for pick sessions."""
     from refiner.checkpoint import load_named
     from refiner.registry import LEARNED, UnknownRefiner
 
