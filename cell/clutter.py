@@ -214,3 +214,26 @@ def _remove_escaped(world: World, spec: BinSpec, body_names: dict[int, str]) -> 
             world.p.removeBody(b)
             gone.append(body_names.pop(b))
     return gone
+
+
+def pile_to_json(pile: Pile) -> dict:
+    """A JSON-able record of a pile (poses as nested lists; floats round-trip exactly)."""
+    return {"parts": [{"body_id": p.body_id, "name": p.name, "T_world_part": p.T_world_part.tolist(), "zone": p.zone}
+                      for p in pile.parts],
+            "escaped": list(pile.escaped), "occupancy": pile.occupancy,
+            "settle": [dataclasses.asdict(r) for r in pile.settle]}
+
+
+def pile_from_json(d: dict) -> Pile:
+    """The inverse of :func:`pile_to_json`."""
+    parts = tuple(PlacedPart(int(p["body_id"]), str(p["name"]), np.array(p["T_world_part"], float), str(p["zone"]))
+                  for p in d["parts"])
+    return Pile(parts, tuple(d["escaped"]), float(d["occupancy"]), tuple(SettleReport(**r) for r in d["settle"]))
+
+
+def respawn_pile(world: World, pile: Pile) -> Pile:
+    """The pile's parts spawned at rest at their recorded poses, in recorded order; the same pile
+    with the new body ids."""
+    parts = tuple(dataclasses.replace(p, body_id=spawn_part(world, get_part(p.name), p.T_world_part))
+                  for p in pile.parts)
+    return dataclasses.replace(pile, parts=parts)

@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 
 from cell.bin import BinBodies, BinSpec, spawn_bin
-from cell.clutter import Pile, SettleParams, spawn_pile
+from cell.clutter import Pile, SettleParams, respawn_pile
 from cell.mesh_import import part_from_mesh_file
 from cell.part_catalog import get_part, is_registered, register_part
 from cell.se3 import inv_T
@@ -18,6 +18,7 @@ from cell.world import World
 from perception.camera import Camera, Intrinsics, RGBD, mount_pose
 from perception.sensor import MATERIAL_CODES, Observation, SensorParams, apply_sensor
 from perception.visibility import visible_fractions
+from scenarios.pile_cache import settled_pile
 from scenarios.spec import Scenario
 
 MM = 1e-3
@@ -93,18 +94,18 @@ def register_custom_parts(s: Scenario) -> None:
 
 
 def build_scene(s: Scenario, seed: int, settle_params: SettleParams = SettleParams()) -> Scene:
-    """Build, settle, render and observe one scene of scenario ``s`` with ``seed``."""
+    """Build, settle, render and observe one scene of scenario ``s`` with ``seed``.
+
+    The settled pile comes from :func:`scenarios.pile_cache.settled_pile` (simulated once per seed)
+    and is spawned at rest in a fresh World."""
     pile_seq, sensor_seq = np.random.SeedSequence(seed).spawn(2)
+    spec = bin_spec(s)
+    register_custom_parts(s)
+    settled = settled_pile(s, spec, seed, np.random.default_rng(pile_seq), settle_params)
     world = World()
     try:
-        spec = bin_spec(s)
         bodies = spawn_bin(world, spec)
-        register_custom_parts(s)
-        mix = s.expanded_mix()
-        pile = spawn_pile(world, spec, mix, np.random.default_rng(pile_seq),
-                          count=s.parts.count or None, fill_ratio=s.parts.fill_ratio or None,
-                          max_parts=s.parts.max_parts, weights=list(s.parts.weights) or None,
-                          settle_params=settle_params)
+        pile = respawn_pile(world, settled)
         intr, T_world_cam = camera_setup(s, spec)
         camera = Camera(world, intr, T_world_cam)
         clean = camera.render()

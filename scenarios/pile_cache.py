@@ -1,0 +1,69 @@
+"""Settled piles cached on disk, so a scene's 5-30 s of drop-and-settle physics runs once per seed.
+
+A scene is always built by spawning the parts at rest at their settled poses in a fresh World,
+whether the poses were just simulated or read from the cache, so a cached and an uncached build
+are the same scene. The cache key covers everything the pile depends on: the scenario's bin and
+parts sections, the seed, the settle parameters, the part models' content, the source of the
+``cell`` package and the PyBullet version; a stale or unreadable entry is simulated again.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.metadata
+import json
+import logging
+import os
+import tempfile
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+import cell
+from cell.bin import BinSpec, spawn_bin
+from cell.cache import cache_dir
+from cell.clutter import Pile, SettleParams, pile_from_json, pile_to_json, spawn_pile
+from cell.part_catalog import get_part
+from cell.world import World
+from scenarios.spec import Scenario
+
+log = logging.getLogger(__name__)
+VERSION = 1
+
+
+@lru_cache(maxsize=1)
+def _code_hash() -> str:
+    h = hashlib.sha256(importlib.metadata.version("pybullet").encode())
+    for path in sorted(Path(cell.__file__).parent.glob("*.py")):
+        h.update(path.name.encode() + path.read_bytes())
+    return h.hexdigest()
+
+
+def pile_key(s: Scenario, seed: int, settle_params: SettleParams) -> str:
+    """Content key of the pile of scenario ``s`` with ``seed`` (16 hex digits)."""
+    blob = json.dumps([VERSION, _code_hash(), dataclasses.asdict(s.bin), dataclasses.asdict(s.parts), seed,
+                       dataclasses.asdict(settle_params), [get_part(n).content_hash for n in s.expanded_mix()]],
+                      default=str, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def settled_pile(s: Scenario, spec: BinSpec, seed: int, rng: np.random.Generator,
+                 settle_params: SettleParams = SettleParams()) -> Pile:
+    """The settled pile of ``s`` with ``seed`` (``rng`` drives the drop when it is not cached)."""
+    path = cache_dir("piles") / f"{s.name}-{seed}-{pile_key(s, seed, settle_params)}.json"
+    if path.exists():
+        try:
+            return pile_from_json(json.loads(path.read_text()))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            log.warning("pile cache %s unreadable (%s); simulating the pile again", path, e)
+    with World() as world:
+        spawn_bin(world, spec)
+        p = s.parts
+        pile = spawn_pile(world, spec, s.expanded_mix(), rng, count=p.count or None, fill_ratio=p.fill_ratio or None,
+                          max_parts=p.max_parts, weights=list(p.weights) or None, settle_params=settle_params)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(pile_to_json(pile), f)
+    os.replace(tmp, path)
+    return pile
