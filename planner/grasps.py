@@ -22,6 +22,7 @@ from cell.cache import cache_dir
 from cell.part_body import spawn_part
 from cell.part_model import PartModel
 from cell.se3 import make_T
+from cell.symmetry import rotation_T
 from cell.tools import JawParams, SuctionParams
 from cell.world import PhysicsSettings, World
 
@@ -200,3 +201,18 @@ def jaw_approaches(T_world_tcp: np.ndarray, offsets_deg=(0.0, 25.0, -25.0)) -> l
         za = np.cos(a) * z + np.sin(a) * np.cross(y, z)
         out.append(make_T(np.column_stack([np.cross(y, za), y, za]), T_world_tcp[:3, 3]))
     return out
+
+
+def turned_by_symmetry(grasps: list[Grasp], model: PartModel, R_world_part: np.ndarray, steps: int = 36) -> list[Grasp]:
+    """Grasps of a part with a continuous symmetry axis, each turned about that axis (the shape does
+    not change) to where it suits the part's world orientation ``R_world_part`` best: a suction cup
+    pointing straight down, a jaw's closing axis horizontal (so it can approach from above).
+    Parts without a continuous axis get their grasps unchanged."""
+    if not model.symmetries_continuous or not grasps:
+        return grasps
+    turns = np.stack([rotation_T(model.symmetries_continuous[0], 2 * np.pi * k / steps) for k in range(steps)])
+    col = 2 if grasps[0].tool == "suction" else 1
+    axes = np.stack([g.T_part_tcp[:3, col] for g in grasps])                   # (G, 3) part frame
+    z_world = np.einsum("i,sij,gj->gs", R_world_part[2], turns[:, :3, :3], axes)  # world z of each turned axis
+    best = np.argmin(z_world if col == 2 else np.abs(z_world), axis=1)
+    return [dataclasses.replace(g, T_part_tcp=turns[k] @ g.T_part_tcp) for g, k in zip(grasps, best)]

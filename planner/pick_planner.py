@@ -20,7 +20,7 @@ from cell.arm_urdf import ToolGeometry
 from cell.part_model import PartModel
 from cell.se3 import inv_T, make_T, rot_x, rot_z
 from planner.collision_scene import CollisionScene, clearance_m, in_collision
-from planner.grasps import Grasp, jaw_approaches, part_grasps
+from planner.grasps import Grasp, jaw_approaches, part_grasps, turned_by_symmetry
 from planner.joint_paths import plan_joint_path
 from planner.robot_model import RobotModel, joint_limits
 from planner.trajectories import JointLimits, JointTrajectory, time_line, time_path
@@ -120,6 +120,18 @@ def _yaw_to_world_x(T_world_tcp: np.ndarray) -> np.ndarray:
     return T_world_tcp @ make_T(rot_z(a))
 
 
+def _distinct(placed: list[tuple], min_dist_m: float = 0.003, min_cos: float = 0.98) -> list[tuple]:
+    """``placed`` (best first; world TCP pose last) without near-duplicate tool poses: within
+    ``min_dist_m`` and with approach and closing axes (either sign) within ``arccos(min_cos)``."""
+    kept: list[tuple] = []
+    for item in placed:
+        T = item[-1]
+        if not any(np.linalg.norm(T[:3, 3] - K[:3, 3]) < min_dist_m and T[:3, 2] @ K[:3, 2] > min_cos
+                   and abs(T[:3, 1] @ K[:3, 1]) > min_cos for *_, K in kept):
+            kept.append(item)
+    return kept
+
+
 def _along_z(T: np.ndarray, d_m: float) -> np.ndarray:
     """``T`` moved by ``d_m`` along its own z axis."""
     return T @ make_T(t=[0.0, 0.0, d_m])
@@ -154,7 +166,7 @@ class PickPlanner:
         P, robot = self.params, self.robot(tool)
         target = scene.target_manager(cand.key)
         out, cos_tilt = [], np.cos(np.radians(P.max_tilt_deg))
-        grasps = part_grasps(cand.model, tool, self.geometry)
+        grasps = turned_by_symmetry(part_grasps(cand.model, tool, self.geometry), cand.model, cand.T_world_part[:3, :3])
         placed = []
         for i, g in enumerate(grasps):
             T0 = cand.T_world_part @ g.T_part_tcp
@@ -164,7 +176,7 @@ class PickPlanner:
                 if -T[2, 2] >= cos_tilt:
                     placed.append((g.quality * (-T[2, 2]), i, g, T))
         placed.sort(key=lambda x: -x[0])
-        for _, i, g, T in placed[: P.grasps_per_candidate]:
+        for _, i, g, T in _distinct(placed)[: P.grasps_per_candidate]:
             opening = min(g.width_m + 0.02, self.geometry.max_opening_m) if tool == "jaw" else 0.0
             robot.set_opening(opening)
             check = GraspCheck(cand.key, tool, i, False, "screened")

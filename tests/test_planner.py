@@ -119,3 +119,26 @@ def test_ompl_path_timed_by_ruckig_is_collision_free_and_within_limits(suction_r
     # same seed, same path
     again = plan_joint_path(q_start, q_goal, valid, lo, hi, seed=3)
     assert np.allclose(again, path)
+
+
+def test_grasps_of_a_part_lying_on_its_side_turn_about_its_axis_to_approach_from_above():
+    from cell.se3 import rot_y
+    from planner.grasps import turned_by_symmetry
+    from planner.pick_planner import _distinct
+
+    model = get_part("motor_housing")  # a cylinder: continuous symmetry about z
+    R_world_part = rot_y(np.pi / 2) @ rot_x(0.3)  # lying on its side
+    jaw = part_grasps(model, "jaw")
+    turned = turned_by_symmetry(jaw, model, R_world_part)
+    y_z = lambda gs: np.array([abs((R_world_part @ g.T_part_tcp[:3, 1])[2]) for g in gs])
+    assert np.median(y_z(turned)) < 0.1 < np.median(y_z(jaw))  # closing axes horizontal after the turn
+    for g, t in zip(jaw, turned):  # a turn about the axis: the same grasp on the same shape
+        assert abs(np.linalg.norm(g.T_part_tcp[:2, 3]) - np.linalg.norm(t.T_part_tcp[:2, 3])) < 1e-9
+    cup = turned_by_symmetry(part_grasps(model, "suction"), model, R_world_part)
+    assert all(abs((R_world_part @ g.T_part_tcp[:3, 2])[2]) < 0.05 for g in cup)  # end faces stay vertical
+    box_model = plain_box((40, 30, 20))
+    assert all(np.array_equal(a.T_part_tcp, b.T_part_tcp) for a, b in
+               zip(turned_by_symmetry(part_grasps(box_model, "jaw"), box_model, R_world_part), part_grasps(box_model, "jaw")))
+    placed = [(1.0, 0, None, make_T(t=[0, 0, 0])), (0.9, 1, None, make_T(t=[0.001, 0, 0])),
+              (0.8, 2, None, make_T(rot_x(np.pi), [0.001, 0, 0])), (0.7, 3, None, make_T(t=[0.01, 0, 0]))]
+    assert [p[1] for p in _distinct(placed)] == [0, 2, 3]  # near-duplicate pose dropped, flipped approach kept
