@@ -206,13 +206,23 @@ def jaw_approaches(T_world_tcp: np.ndarray, offsets_deg=(0.0, 25.0, -25.0)) -> l
 def turned_by_symmetry(grasps: list[Grasp], model: PartModel, R_world_part: np.ndarray, steps: int = 36) -> list[Grasp]:
     """Grasps of a part with a continuous symmetry axis, each turned about that axis (the shape does
     not change) to where it suits the part's world orientation ``R_world_part`` best: a suction cup
-    pointing straight down, a jaw's closing axis horizontal (so it can approach from above).
+    pointing straight down, a jaw's closing axis horizontal (so it can approach from above); among
+    equally upright turns, the one whose grasp point lies highest on the part.
     Parts without a continuous axis get their grasps unchanged."""
     if not model.symmetries_continuous or not grasps:
         return grasps
     turns = np.stack([rotation_T(model.symmetries_continuous[0], 2 * np.pi * k / steps) for k in range(steps)])
     col = 2 if grasps[0].tool == "suction" else 1
     axes = np.stack([g.T_part_tcp[:3, col] for g in grasps])                   # (G, 3) part frame
+    points = np.stack([g.T_part_tcp[:3, 3] for g in grasps])
     z_world = np.einsum("i,sij,gj->gs", R_world_part[2], turns[:, :3, :3], axes)  # world z of each turned axis
-    best = np.argmin(z_world if col == 2 else np.abs(z_world), axis=1)
+    height = np.einsum("i,sij,gj->gs", R_world_part[2], turns[:, :3, :3], points) / model.diameter_m
+    upright = np.round(z_world if col == 2 else np.abs(z_world), 2)  # ~0.6 degree bins
+    best = _first_by(upright, -height)
     return [dataclasses.replace(g, T_part_tcp=turns[k] @ g.T_part_tcp) for g, k in zip(grasps, best)]
+
+
+def _first_by(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
+    """(G,) column index of each row's smallest ``primary``, ties broken by the smallest ``secondary``."""
+    order = np.lexsort((secondary, primary), axis=-1)
+    return order[:, 0]

@@ -52,8 +52,9 @@ class PlanParams:
     lift_speed_m_s: float = 0.30
     line_accel_m_s2: float = 1.5
     line_jerk_m_s3: float = 15.0
-    jaw_backoffs_m: tuple = (0.0, 0.005, 0.009)
-    """A jaw grasp may sit this far back along the approach, so fingertips clear what lies under the part."""
+    jaw_backoffs_m: tuple = tuple(np.arange(0.0, 0.0095, 0.001))
+    """A jaw grasp sits at the first of these distances back along the approach where the fingertips
+    clear what lies under the part (1 mm steps: a thin part on the floor is gripped as deep as it can be)."""
     path_time_s: float = 1.0
     release_above_m: float = 0.05
     """Release with the part's lowest point this high above the tray floor."""

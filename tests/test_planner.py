@@ -9,6 +9,7 @@ from cell.part_model import build_part_model
 from cell.part_pieces import box
 from cell.se3 import make_T, rot_x
 from planner.collision_scene import CollisionScene, EstimatedPart, in_collision
+from planner.pick_planner import PickPlanner, PlanCandidate
 from planner.grasps import part_grasps
 from planner.joint_paths import plan_joint_path
 from planner.robot_model import RobotModel, joint_limits
@@ -142,3 +143,19 @@ def test_grasps_of_a_part_lying_on_its_side_turn_about_its_axis_to_approach_from
     placed = [(1.0, 0, None, make_T(t=[0, 0, 0])), (0.9, 1, None, make_T(t=[0.001, 0, 0])),
               (0.8, 2, None, make_T(rot_x(np.pi), [0.001, 0, 0])), (0.7, 3, None, make_T(t=[0.01, 0, 0]))]
     assert [p[1] for p in _distinct(placed)] == [0, 2, 3]  # near-duplicate pose dropped, flipped approach kept
+
+
+def test_a_thin_part_on_the_floor_is_gripped_as_deep_as_the_floor_allows():
+    spec = BinSpec()
+    m = plain_box((50, 24, 6))
+    T = make_T(t=[0.42, 0.0, 0.003])  # lying on the bin floor (z = 0)
+    planner = PickPlanner(spec.depth_m, spec.T_world_tray, np.zeros(6))
+    try:
+        scene = CollisionScene(spec, [EstimatedPart(0, m, T)])
+        out = planner.screen(PlanCandidate(0, m, T, 1.0), "jaw", scene, scene.obstacles(exclude_key=0))
+    finally:
+        planner.close()
+    tip_beyond_tcp_m = G.jaw_extension_m + G.palm_size_m[2] + G.finger_size_m[2] - G.T_flange_tcp_z_m("jaw")
+    fingertips_z = [T_tcp[2, 3] - tip_beyond_tcp_m for _, check, T_tcp, _, _ in out if check.ok and T_tcp[2, 2] < -0.99]
+    assert fingertips_z, "no vertical jaw grasp passed the screening"
+    assert 0.0 < min(fingertips_z) and max(fingertips_z) <= 0.0011  # 1 mm steps: each as deep as the floor allows
