@@ -7,9 +7,11 @@ the model points, giving :class:`refiner.features.CandidateInputs` and the bin-c
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from cell.bin import ZONES, BinSpec, wall_distances_m, zone_of
 from refiner.crop import crop_points
@@ -34,6 +36,18 @@ class SceneObservation:
     bin_size_m: tuple
     """(inner length, inner width, depth)."""
 
+    @functools.cached_property
+    def tree_cam(self) -> cKDTree:
+        """KD-tree of ``points_cam`` (built on first use, shared by every crop of this observation)."""
+        return cKDTree(np.asarray(self.points_cam, float))
+
+    @functools.cached_property
+    def floor_trees_xy(self) -> tuple[cKDTree, cKDTree]:
+        """2-D KD-trees over the bin-frame (x, y) of all points and of those above the floor (> 5 mm)."""
+        T_bin_cam = np.linalg.inv(self.T_cam_bin)
+        p_bin = (T_bin_cam[:3, :3] @ np.asarray(self.points_cam, float).T).T + T_bin_cam[:3, 3]
+        return cKDTree(p_bin[:, :2]), cKDTree(p_bin[p_bin[:, 2] > 0.005, :2])
+
 
 def bin_context(obs: SceneObservation, T_cam_part: np.ndarray, radius_m: float = 0.05) -> np.ndarray:
     """(B, CONTEXT_FEATURES) context per candidate: where it sits in the bin and how crowded it is."""
@@ -44,13 +58,18 @@ def bin_context(obs: SceneObservation, T_cam_part: np.ndarray, radius_m: float =
     walls = wall_distances_m(spec, c_bin) / np.array([L, L, W, W])
     height = c_bin[:, 2:3] / D
     cam_dist = np.linalg.norm(T_cam_part[:, :3, 3], axis=1, keepdims=True)
-    p_bin = (T_bin_cam[:3, :3] @ obs.points_cam.T).T + T_bin_cam[:3, 3]
-    d_xy = np.linalg.norm(p_bin[None, :, :2] - c_bin[:, None, :2], axis=-1)
-    near = d_xy < radius_m
-    occupied = near & (p_bin[None, :, 2] > 0.005)
-    occ = occupied.sum(1, keepdims=True) / np.maximum(near.sum(1, keepdims=True), 1)
+    all_xy, raised_xy = obs.floor_trees_xy
+    near = all_xy.query_ball_point(c_bin[:, :2], radius_m, return_length=True)
+    occupied = raised_xy.query_ball_point(c_bin[:, :2], radius_m, return_length=True)
+    occ = (np.asarray(occupied, float) / np.maximum(near, 1)).reshape(-1, 1)
     onehot = np.eye(len(ZONES))[[ZONES.index(z) for z in zone_of(spec, c_bin)]].reshape(-1, len(ZONES))
     return np.hstack([walls, height, cam_dist, occ, onehot]).astype(np.float32)
+
+
+def _model_arrays(m, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(half extents (3,), q evenly spaced model points (q, 3), their normals (q, 3)) of a model."""
+    sel = np.linspace(0, len(m.points_m) - 1, q).astype(int)
+    return np.ptp(m.points_m, axis=0) / 2, m.points_m[sel], m.normals[sel]
 
 
 def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: int = 128, q: int = 128,
@@ -59,19 +78,17 @@ def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: in
     gen = torch.Generator().manual_seed(seed)
     T = torch.as_tensor(T_cam_part, dtype=torch.float32)
     pts = torch.as_tensor(obs.points_cam, dtype=torch.float32)
-    half = torch.tensor(np.array([np.ptp(m.points_m, axis=0) / 2 for m in models]), dtype=torch.float32)
-    crops = crop_points(pts, T, half, k, generator=gen)
+    per_model = {id(m): _model_arrays(m, q) for m in models}  # (half extents, Q points, Q normals)
+    half = torch.tensor(np.array([per_model[id(m)][0] for m in models]), dtype=torch.float32)
+    crops = crop_points(pts, T, half, k, generator=gen, tree=obs.tree_cam)
     R = T[:, :3, :3]
     idx = crops.index
     nrm_cam = torch.as_tensor(obs.normals_cam, dtype=torch.float32)[idx]  # (B, K, 3)
     normals = torch.einsum("bji,bkj->bki", R, nrm_cam) * crops.valid[..., None]
     conf = torch.as_tensor(obs.confidence, dtype=torch.float32)[idx] * crops.valid
     rgb = torch.as_tensor(obs.rgb, dtype=torch.float32)[idx] / 255.0
-    mq, mn = [], []
-    for m in models:
-        sel = np.linspace(0, len(m.points_m) - 1, q).astype(int)
-        mq.append(m.points_m[sel])
-        mn.append(m.normals[sel])
+    mq = [per_model[id(m)][1] for m in models]
+    mn = [per_model[id(m)][2] for m in models]
     cam_local = -torch.einsum("bji,bj->bi", R, T[:, :3, 3])
     inputs = CandidateInputs(
         points=crops.points_local, valid=crops.valid, normals=normals, confidence=conf, rgb=rgb,

@@ -7,6 +7,8 @@ threads (``torch.get_num_threads()``).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import statistics
 import time
 from pathlib import Path
@@ -36,7 +38,8 @@ def net_latency(net, obs, T0, ms, repeats: int, passes: int = 1) -> dict:
     from refiner.inference import refine_scene
 
     refine_scene(net, obs, T0, ms, passes=passes)  # warm-up
-    runs = [refine_scene(net, obs, T0, ms, passes=passes).seconds for _ in range(repeats)]
+    # a fresh observation per run: its KD-trees are built inside the timed crop, as in a pick
+    runs = [refine_scene(net, dataclasses.replace(obs), T0, ms, passes=passes).seconds for _ in range(repeats)]
     out = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     out["total"] = statistics.median(sum(r.values()) for r in runs)
     return out

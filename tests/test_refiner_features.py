@@ -74,3 +74,33 @@ def test_pooled_features_shape_gradient_and_perfect_alignment():
     c2 = CandidateInputs(**{**c.__dict__, "points": c.points + torch.tensor([0.005, 0.0, 0.0])})
     f2 = pooled_features(c2, torch.tensor(0.004))
     assert f2[:, 9].mean() < -0.05  # residual x (target - p) / radius points back along -x
+
+
+def test_bin_context_local_occupancy_matches_brute_force():
+    from refiner.inputs import SceneObservation, bin_context
+
+    rng = np.random.default_rng(4)
+    pts_bin = np.column_stack([rng.uniform(-0.15, 0.15, 4000), rng.uniform(-0.1, 0.1, 4000),
+                               np.where(rng.random(4000) < 0.4, rng.uniform(0.01, 0.05, 4000), 0.0)])
+    T_cam_bin = np.eye(4)
+    T_cam_bin[:3, 3] = [0.0, 0.0, 0.7]
+    obs = SceneObservation(pts_bin + T_cam_bin[:3, 3], np.zeros((4000, 3)), np.ones(4000),
+                           np.zeros((4000, 3), np.uint8), T_cam_bin, (0.32, 0.24, 0.2))
+    T = np.tile(np.eye(4), (6, 1, 1))
+    T[:, :3, 3] = pts_bin[:6] + T_cam_bin[:3, 3]
+    occ = bin_context(obs, T, radius_m=0.05)[:, 6]
+    for b in range(6):
+        near = np.linalg.norm(pts_bin[:, :2] - pts_bin[b, :2], axis=1) <= 0.05
+        assert np.isclose(occ[b], (near & (pts_bin[:, 2] > 0.005)).sum() / near.sum())
+
+
+def test_crop_with_a_prebuilt_tree_is_the_same_crop():
+    from scipy.spatial import cKDTree
+
+    gen = torch.Generator().manual_seed(5)
+    pts = torch.rand(2000, 3, generator=gen, dtype=torch.float64) * 0.3 + torch.tensor([-0.15, -0.15, 0.55])
+    T = poses(4, gen)
+    half = torch.full((4, 3), 0.04, dtype=torch.float64)
+    a = crop_points(pts, T, half, 32, generator=torch.Generator().manual_seed(9))
+    b = crop_points(pts, T, half, 32, generator=torch.Generator().manual_seed(9), tree=cKDTree(pts.numpy()))
+    assert torch.equal(a.index, b.index) and torch.equal(a.valid, b.valid) and a.valid.any()
