@@ -14,6 +14,10 @@ from ompl import geometric as og
 from ompl import util as ou
 
 CHECK_RESOLUTION = 0.001
+ITERATIONS = 20
+"""RRTConnect iterations before giving up: measured 2-10 for the paths found in dense and sparse
+picks, about 0.1 s each at this checking resolution (the former 1 s limit allowed about 9)."""
+SAFETY_TIMEOUT_S = 60.0
 ou.setLogLevel(ou.LOG_WARN)
 
 
@@ -26,13 +30,15 @@ def _seed(seed: int) -> None:
 
 
 def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[[np.ndarray], bool],
-                    lower_rad: np.ndarray, upper_rad: np.ndarray, seed: int = 0, time_limit_s: float = 1.0,
+                    lower_rad: np.ndarray, upper_rad: np.ndarray, seed: int = 0, iterations: int = ITERATIONS,
                     simplify: bool = True) -> np.ndarray | None:
     """(W, n) collision-free waypoints from ``q_start`` to ``q_goal`` (both included), or None.
 
     ``is_valid(q)`` is the collision model; straight joint-space segments between waypoints are
-    valid at the checking resolution. The path is shortened by OMPL's simplifier (a fixed number of
-    steps, seeded: the same path on any machine load).
+    valid at the checking resolution. RRTConnect stops after ``iterations`` planner iterations (not
+    a time budget: on a loaded machine a time limit would change which paths are found, and so a
+    campaign's results), with :data:`SAFETY_TIMEOUT_S` only as a guard. The path is shortened by
+    OMPL's simplifier (a fixed number of steps, seeded: the same path on any machine load).
     """
     q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
     n = len(q_start)
@@ -55,7 +61,13 @@ def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[
     ss.setPlanner(og.RRTConnect(si))
     _seed(seed)
     try:
-        ss.solve(time_limit_s)
+        count = [0]
+
+        def stop() -> bool:
+            count[0] += 1
+            return count[0] > iterations
+        ss.solve(ob.plannerOrTerminationCondition(ob.PlannerTerminationCondition(stop),
+                                                  ob.timedPlannerTerminationCondition(SAFETY_TIMEOUT_S)))
         if not ss.haveExactSolutionPath():
             return None
         path = ss.getSolutionPath()

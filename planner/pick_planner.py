@@ -55,7 +55,8 @@ class PlanParams:
     jaw_backoffs_m: tuple = tuple(np.arange(0.0, 0.0095, 0.001))
     """A jaw grasp sits at the first of these distances back along the approach where the fingertips
     clear what lies under the part (1 mm steps: a thin part on the floor is gripped as deep as it can be)."""
-    path_time_s: float = 1.0
+    path_iterations: int = 20
+    """RRTConnect iterations per path before the grasp is given up (see planner.joint_paths)."""
     release_above_m: float = 0.05
     """Release with the part's lowest point this high above the tray floor."""
     carry_limit_scale: float = 0.5
@@ -268,7 +269,7 @@ class PickPlanner:
             return None, f"arm_lift_{why}"
         t1 = time.perf_counter()
         lo, hi = joint_limits(robot)
-        path = plan_joint_path(q_start, q_pre, valid_all, lo, hi, seed=seed, time_limit_s=P.path_time_s)
+        path = plan_joint_path(q_start, q_pre, valid_all, lo, hi, seed=seed, iterations=P.path_iterations)
         if path is None:
             return None, "path"
         # transfer carrying the part (at its believed pose in the cup); the target is now the load
@@ -279,7 +280,7 @@ class PickPlanner:
         transfer_path = None
         if q_place is not None:
             transfer_path = plan_joint_path(lift.q_rad[-1], q_place, valid_open, lo, hi, seed=seed + 1,
-                                            time_limit_s=P.path_time_s)
+                                            iterations=P.path_iterations)
         robot.detach()
         if transfer_path is None:
             return None, "transfer"

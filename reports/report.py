@@ -34,6 +34,11 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return (max(0.0, c - h), min(1.0, c + h))
 
 
+def _level_order(v) -> tuple:
+    """Sweep levels in order: numbers by value, then names (a proposal-source sweep) alphabetically."""
+    return (isinstance(v, str), v)
+
+
 def _median(xs) -> float:
     xs = [x for x in xs if x is not None and not math.isnan(x)]
     return float(statistics.median(xs)) if xs else float("nan")
@@ -65,7 +70,7 @@ def refiner_summary(picks: list[dict], refined: list[tuple]) -> dict:
                          "te_mm_median": _median(r[0] for r in b) if b else None})
     lat = [(p["refine_s"] or 0.0) * 1e3 for p in picks]
     sweep = []
-    for v in sorted({p["sweep_value"] for p in picks if p.get("sweep_value") is not None}):
+    for v in sorted({p["sweep_value"] for p in picks if p.get("sweep_value") is not None}, key=_level_order):
         lv = [p for p in picks if p["sweep_value"] == v]
         k = sum(p["success"] for p in lv)
         sweep.append({"value": v, "picks": len(lv), "pick_success": k / len(lv), "pick_success_ci95": list(wilson_interval(k, len(lv)))})
@@ -121,7 +126,7 @@ def build_report(out_dir: Path) -> Path:
         if s["success_by_sweep_level"]:
             lv = s["success_by_sweep_level"]
             param = (config.get("sweep") or "sweep level")
-            figures.append(bar_chart(rep / f"sweep_{r}.png", [f"{param} = {x['value']:g}" for x in lv],
+            figures.append(bar_chart(rep / f"sweep_{r}.png", [f"{param} = {x['value']:g}" if isinstance(x["value"], float) else f"{param} = {x['value']}" for x in lv],
                                      [100 * x["pick_success"] for x in lv], f"{r}: pick success (%) by level, 95 % CI",
                                      "{:.0f} %", [100 * x["pick_success_ci95"][0] for x in lv],
                                      [100 * x["pick_success_ci95"][1] for x in lv]))

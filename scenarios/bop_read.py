@@ -1,6 +1,8 @@
 """Reading BOP-format datasets (as written by ``binpick export-bop``, or by other tools)."""
 from __future__ import annotations
 
+import dataclasses
+
 import json
 from pathlib import Path
 
@@ -70,4 +72,5 @@ def scene_meta(scene_dir: Path) -> dict:
 
 def detector_params(meta: dict) -> DetectorParams:
     """The detector failure rates stored with a scene (defaults for foreign datasets)."""
-    return DetectorParams(**meta.get("detector", {}))
+    known = {f.name for f in dataclasses.fields(DetectorParams)}  # the scenario's 'source' is not a rate
+    return DetectorParams(**{k: v for k, v in meta.get("detector", {}).items() if k in known})

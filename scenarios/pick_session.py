@@ -21,12 +21,13 @@ from cell.part_catalog import get_part
 from cell.pick_execution import ACTIVE_RADIUS_M, Motion, PickMotions, T_world_body, body_position, execute_pick
 from cell.se3 import inv_T, transform_points
 from perception.object_model import from_part
-from perception.proposals import DetectorParams, Frame, GTInstance, get_source
+from perception.proposals import Frame, GTInstance, get_source
 from perception.sensor import MATERIAL_CODES, apply_sensor
 from perception.visibility import visible_fractions
 from planner.collision_scene import CollisionScene, EstimatedPart
 from planner.pick_planner import PickPlanner, PlanCandidate
 from scenarios.bop_export import obj_id
+from scenarios.bop_read import detector_params
 from scenarios.live_refiner import LiveRefiner
 from scenarios.pick_judge import PickFacts, judge
 from scenarios.refine_data import observation_from_arrays
@@ -122,8 +123,9 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     arm = Arm(world, TOOLS[tool][0])
     arm.set_q(PARK_Q_RAD)
     planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
-    det_params = DetectorParams(**dataclasses.asdict(s.detector), max_segments=PICK_SEGMENTS)
-    detector = get_source("detector")
+    det_params = dataclasses.replace(detector_params({"detector": dataclasses.asdict(s.detector)}),
+                                     max_segments=PICK_SEGMENTS)
+    detector = get_source(s.detector.source)
     T_world_cam, K = scene.camera.T_world_cam, scene.camera.intrinsics.K
     record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "parts": len(remaining),
               "picks": [], "frames": [],

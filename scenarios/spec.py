@@ -73,8 +73,14 @@ class SensorSection:
     global_dropout: float = _f(0.0, "share of all pixels dropped", 0, 0.6)
 
 
+PROPOSAL_SOURCES = ("detector", "template", "perturbed")
+
+
 @dataclasses.dataclass(frozen=True)
 class DetectorSection:
+    source: str = _f("detector", "where the pick cell's coarse poses come from: 'detector' (segment + "
+                                 "registration), 'template' (segment + template views) or 'perturbed' (ground "
+                                 "truth + the paper-like calibrated error)", choices=PROPOSAL_SOURCES)
     erosion_px: int = _f(2, "largest boundary erosion of a detected mask", 0, 20)
     leak_prob: float = _f(0.25, "chance a mask leaks into a touching neighbour or the bin", 0, 1)
     leak_px: int = _f(7, "reach of a leak beyond the mask boundary", 1, 60)
@@ -88,7 +94,8 @@ class DetectorSection:
 @dataclasses.dataclass(frozen=True)
 class SweepSection:
     parameter: str = _f("", "a numeric scenario key swept by a campaign, e.g. 'parts.fill_ratio' (occupancy), "
-                            "'bin.depth_mm', 'sensor.global_dropout', 'detector.min_visib_fract' (visibility)")
+                            "'bin.depth_mm', 'sensor.global_dropout', 'detector.min_visib_fract' (visibility), "
+                            "or 'detector.source' (the proposal source)")
     values: tuple = _f((), "the levels; each is checked like the key itself")
 
 
@@ -101,7 +108,8 @@ class Scenario:
     camera: CameraSection = dataclasses.field(default_factory=CameraSection, metadata={"doc": "camera"})
     sensor: SensorSection = dataclasses.field(default_factory=SensorSection, metadata={"doc": "sensor model"})
     detector: DetectorSection = dataclasses.field(default_factory=DetectorSection,
-                                                  metadata={"doc": "how the detector's segmentation fails"})
+                                                  metadata={"doc": "the proposal source and how the detector's "
+                                                                   "segmentation fails"})
     sweep: SweepSection = dataclasses.field(default_factory=SweepSection,
                                             metadata={"doc": "one parameter a campaign runs at every level"})
     source: str = _f("<defaults>", "file the scenario came from")
@@ -111,15 +119,17 @@ class Scenario:
         base = Path(self.source).parent if self.source != "<defaults>" else Path.cwd()
         return [(base / p).resolve() for p in self.parts.custom_meshes]
 
-    def sweep_levels(self) -> list[tuple[float | None, "Scenario"]]:
-        """(value, scenario at that value) per sweep level; [(None, self)] without a sweep."""
+    def sweep_levels(self) -> list[tuple[float | str | None, "Scenario"]]:
+        """(value, scenario at that value) per sweep level; [(None, self)] without a sweep. Values of
+        numeric keys are floats, of 'detector.source' strings."""
         if not self.sweep.parameter:
             return [(None, self)]
         section, key = self.sweep.parameter.split(".")
+        kind = type(getattr(getattr(self, section), key))
         out = []
         for v in self.sweep.values:
-            sub = dataclasses.replace(getattr(self, section), **{key: type(getattr(getattr(self, section), key))(v)})
-            out.append((float(v), dataclasses.replace(self, **{section: sub}, sweep=SweepSection())))
+            sub = dataclasses.replace(getattr(self, section), **{key: kind(v)})
+            out.append((v if kind is str else float(v), dataclasses.replace(self, **{section: sub}, sweep=SweepSection())))
         return out
 
     def expanded_mix(self) -> list[str]:
@@ -157,12 +167,15 @@ def _check_value(where: str, key: str, value, field: dataclasses.Field, ftype):
         raise ScenarioError(f"{where}: {key} = {value!r} has the wrong type; expected {_type_name(ftype)}")
     if lo is not None and not (lo <= value <= hi):
         raise ScenarioError(f"{where}: {key} = {value!r} is out of range; allowed {lo} to {hi}")
+    choices = field.metadata.get("choices")
+    if choices and value not in choices:
+        raise ScenarioError(f"{where}: {key} = {value!r} is not allowed; choose one of {', '.join(choices)}")
     return value
 
 
 def _build(cls, table: dict, where: str, prefix: str):
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "source"}
+    fields = {f.name: f for f in dataclasses.fields(cls) if not (cls is Scenario and f.name == "source")}
     kwargs = {}
     for key, value in table.items():
         full = f"{prefix}{key}"
@@ -219,9 +232,10 @@ def _validate_sweep(s: Scenario, where: str) -> None:
     sec = getattr(s, section, None) if section in SWEEPABLE else None
     fields = {f.name: f for f in dataclasses.fields(sec)} if sec is not None else {}
     hints = typing.get_type_hints(type(sec)) if sec is not None else {}
-    if key not in fields or hints[key] not in (int, float):
-        raise ScenarioError(f"{where}: sweep.parameter = {sw.parameter!r} is not a numeric scenario key; "
-                            f"use SECTION.KEY with SECTION one of {', '.join(SWEEPABLE)}, e.g. 'parts.fill_ratio'")
+    if key not in fields or not (hints[key] in (int, float) or fields[key].metadata.get("choices")):
+        raise ScenarioError(f"{where}: sweep.parameter = {sw.parameter!r} is not a numeric scenario key or "
+                            f"'detector.source'; use SECTION.KEY with SECTION one of {', '.join(SWEEPABLE)}, "
+                            f"e.g. 'parts.fill_ratio'")
     if not sw.values:
         raise ScenarioError(f"{where}: sweep.values is empty; list the levels of {sw.parameter}")
     for v in sw.values:

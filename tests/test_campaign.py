@@ -80,6 +80,27 @@ def test_a_sweep_runs_every_level_on_the_same_piles(tiny, serial_run, tmp_path):
     assert summary["config"]["sweep"] == "sensor.global_dropout"
 
 
+def test_a_proposal_source_sweep_picks_from_each_source(tiny, tmp_path):
+    import json
+
+    from reports.report import build_report
+
+    swept = tmp_path / "sources.toml"
+    swept.write_text(open(tiny).read() + '[sweep]\nparameter = "detector.source"\nvalues = ["detector", "perturbed"]\n')
+    out = tmp_path / "run"
+    run_campaign(CampaignSpec(str(swept), ("none",), 1, 7, max_picks=1), out, workers=1).close()
+    picks = picks_of(out)
+    assert sorted(p["sweep_value"] for p in picks) == ["detector", "perturbed"]
+    with sqlite3.connect(out / "campaign.sqlite") as db:  # the perturbed level's coarse poses are off the truth
+        coarse = dict(db.execute("SELECT s.sweep_value, MAX(c.te_mm) FROM candidates c JOIN scenes s USING "
+                                 "(refiner, scene_id) WHERE c.stage = 'coarse' GROUP BY s.sweep_value").fetchall())
+    assert coarse["perturbed"] > 0.5
+    report = build_report(out)
+    levels = json.loads((report.parent / "summary.json").read_text())["refiners"]["none"]["success_by_sweep_level"]
+    assert [lv["value"] for lv in levels] == ["detector", "perturbed"]
+    assert (report.parent / "sweep_none.png").exists()
+
+
 def test_unknown_backend_is_refused_before_any_work(tiny, tmp_path):
     from scenarios.campaign import BackendError
 

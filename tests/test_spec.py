@@ -72,7 +72,13 @@ def test_sweep_levels_and_bad_sweeps():
     assert [lv.bin.depth_mm for _, lv in levels] == [120.0, 200.0]
     assert all(lv.parts == s.parts and not lv.sweep.parameter for _, lv in levels)
     assert load_scenario("dense").sweep_levels() == [(None, load_scenario("dense"))]
+    by_source = parse_scenario(text + '\n[sweep]\nparameter = "detector.source"\nvalues = ["detector", "perturbed"]\n',
+                               "swept.toml").sweep_levels()
+    assert [(v, lv.detector.source) for v, lv in by_source] == [("detector", "detector"), ("perturbed", "perturbed")]
+    with pytest.raises(ScenarioError, match="detector.source = 'magic' is not allowed; choose one of detector, template"):
+        parse_scenario('[parts]\ncount = 2\n[detector]\nsource = "magic"\n', "s.toml")
     for sweep, words in (('parameter = "sensor.clean"\nvalues = [1]', ["sensor.clean", "numeric"]),
+                         ('parameter = "detector.source"\nvalues = ["oracle"]', ["oracle", "perturbed"]),
                          ('parameter = "bin.depth_mm"\nvalues = [500]', ["depth_mm", "500", "80 to 360"]),
                          ('parameter = "parts.fill_ratio"\nvalues = []', ["empty"])):
         with pytest.raises(ScenarioError) as e:
