@@ -10,14 +10,24 @@ from scenarios.spec import load_scenario
 
 
 def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dict:
-    """Median wall time to build + settle + render + observe a scene, of the render alone, and of one
-    physics step of the settled pile."""
+    """Median wall time to simulate a scene's pile (drop + settle, bypassing the pile cache), to build
+    the scene from the settled pile (spawn + render + observe, what every later use of the seed
+    costs), of the render alone, and of one physics step of the settled pile."""
+    import numpy as np
+
+    from scenarios.pile_cache import simulate_pile
+    from scenarios.scene import bin_spec
+
     s = load_scenario(scenario)
-    total, render, parts, steps, step_ms = [], [], [], [], []
+    simulate, build, render, parts, steps, step_ms = [], [], [], [], [], []
     for k in range(repeats):
+        seed_k = scene_seed(seed, k)
         t0 = time.perf_counter()
-        with build_scene(s, scene_seed(seed, k)) as scene:
-            total.append(time.perf_counter() - t0)
+        pile = simulate_pile(s, bin_spec(s), np.random.default_rng(np.random.SeedSequence(seed_k).spawn(2)[0]))
+        simulate.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        with build_scene(s, seed_k) as scene:
+            build.append(time.perf_counter() - t0)
             t1 = time.perf_counter()
             scene.camera.render()
             render.append(time.perf_counter() - t1)
@@ -25,10 +35,11 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
             t2 = time.perf_counter()
             scene.world.step(24)
             step_ms.append((time.perf_counter() - t2) / 24 * 1000)
-            steps.append(sum(r.steps for r in scene.pile.settle))
+            steps.append(sum(r.steps for r in pile.settle))
     return {
         "scenario": s.name, "repeats": repeats,
-        "scene_build_settle_render_s_median": statistics.median(total),
+        "pile_simulation_s_median": statistics.median(simulate),
+        "scene_build_from_settled_pile_s_median": statistics.median(build),
         "render_s_median": statistics.median(render),
         "parts_median": statistics.median(parts),
         "settle_steps_median": statistics.median(steps),

@@ -57,13 +57,19 @@ def settled_pile(s: Scenario, spec: BinSpec, seed: int, rng: np.random.Generator
             return pile_from_json(json.loads(path.read_text()))
         except (OSError, ValueError, KeyError, TypeError) as e:
             log.warning("pile cache %s unreadable (%s); simulating the pile again", path, e)
-    with World() as world:
-        spawn_bin(world, spec)
-        p = s.parts
-        pile = spawn_pile(world, spec, s.expanded_mix(), rng, count=p.count or None, fill_ratio=p.fill_ratio or None,
-                          max_parts=p.max_parts, weights=list(p.weights) or None, settle_params=settle_params)
+    pile = simulate_pile(s, spec, rng, settle_params)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     with os.fdopen(fd, "w") as f:
         json.dump(pile_to_json(pile), f)
     os.replace(tmp, path)
     return pile
+
+
+def simulate_pile(s: Scenario, spec: BinSpec, rng: np.random.Generator,
+                  settle_params: SettleParams = SettleParams()) -> Pile:
+    """Drop and settle the pile of ``s`` in a World of its own (no cache)."""
+    with World() as world:
+        spawn_bin(world, spec)
+        p = s.parts
+        return spawn_pile(world, spec, s.expanded_mix(), rng, count=p.count or None, fill_ratio=p.fill_ratio or None,
+                          max_parts=p.max_parts, weights=list(p.weights) or None, settle_params=settle_params)

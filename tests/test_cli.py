@@ -35,3 +35,11 @@ def test_scene_command_writes_images_and_ground_truth(tmp_path):
     gt = json.loads((tmp_path / "ground_truth.json").read_text())
     assert len(gt["parts"]) == 12 and all("zone" in p and 0 <= p["visib_fract"] <= 1 for p in gt["parts"])
     assert "pybullet build time" not in r.stdout
+
+
+def test_bench_scene_times_the_pile_simulation_apart_from_the_cached_build():
+    r = run("bench", "scene", "--scenario", "sparse", "--repeats", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["pile_simulation_s_median"] > 0 and out["scene_build_from_settled_pile_s_median"] > 0
+    assert out["settle_steps_median"] > 0 and out["parts_median"] == 12
