@@ -14,9 +14,9 @@ from ompl import geometric as og
 from ompl import util as ou
 
 CHECK_RESOLUTION = 0.001
-ITERATIONS = 20
-"""RRTConnect iterations before giving up: measured 2-10 for the paths found in dense and sparse
-picks, about 0.1 s each at this checking resolution (the former 1 s limit allowed about 9)."""
+ITERATIONS = 200
+"""RRTConnect iterations before giving up. Measured on sparse picks: the paths a 1 s limit found
+took 2 iterations (median), 16 (90th percentile), 68 at most; an iteration costs 0.01-0.1 s."""
 SAFETY_TIMEOUT_S = 60.0
 ou.setLogLevel(ou.LOG_WARN)
 

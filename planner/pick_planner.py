@@ -55,7 +55,7 @@ class PlanParams:
     jaw_backoffs_m: tuple = tuple(np.arange(0.0, 0.0095, 0.001))
     """A jaw grasp sits at the first of these distances back along the approach where the fingertips
     clear what lies under the part (1 mm steps: a thin part on the floor is gripped as deep as it can be)."""
-    path_iterations: int = 20
+    path_iterations: int = 200
     """RRTConnect iterations per path before the grasp is given up (see planner.joint_paths)."""
     release_above_m: float = 0.05
     """Release with the part's lowest point this high above the tray floor."""
