@@ -159,3 +159,21 @@ def test_a_thin_part_on_the_floor_is_gripped_as_deep_as_the_floor_allows():
     fingertips_z = [T_tcp[2, 3] - tip_beyond_tcp_m for _, check, T_tcp, _, _ in out if check.ok and T_tcp[2, 2] < -0.99]
     assert fingertips_z, "no vertical jaw grasp passed the screening"
     assert 0.0 < min(fingertips_z) and max(fingertips_z) <= 0.0011  # 1 mm steps: each as deep as the floor allows
+
+
+def test_paths_do_not_depend_on_how_fast_the_machine_checks_states():
+    import time
+
+    def wall(q):  # a 6-D box with a slab in the way: RRTConnect needs several iterations
+        return not (abs(q[0]) < 0.3 and q[1] < 0.8)
+
+    def slow_wall(q):
+        time.sleep(1e-4)
+        return wall(q)
+
+    lo, hi = -np.full(6, 1.0), np.full(6, 1.0)
+    a, b = np.array([-0.8, 0, 0, 0, 0, 0]), np.array([0.8, 0, 0, 0, 0, 0])
+    fast = plan_joint_path(a, b, wall, lo, hi, seed=5)
+    slow = plan_joint_path(a, b, slow_wall, lo, hi, seed=5)
+    assert fast is not None and np.array_equal(fast, slow)
+    assert plan_joint_path(a, b, lambda q: abs(q[0]) > 0.3, lo, hi, seed=5, iterations=3) is None  # no way through
