@@ -24,8 +24,12 @@ EXPLAINED_M = 0.006
 WALL_PAD_M = 0.005
 """The bin, tray and table are padded by this much: FCL has no margin, the arm tracks within a few mm."""
 OWNED_M = 0.009
-"""Unexplained points this close to an estimate may be its own (its pose is off): they are left out
-of the obstacles when that estimate is the target. Larger radii hid neighbours lying on the target."""
+"""Unexplained points this close to an estimate without a segment may be its own (its pose is off):
+they are left out of the obstacles when that estimate is the target. Larger radii hid neighbours
+lying on the target."""
+EDGE_OWNED_M = 0.004
+"""The same for an estimate with a segment, for its own points the segment's eroded edge lost; the
+points inside a segment belong to its estimate, whatever their distance."""
 TABLE_TOP_M = -0.011
 """World z of the table top the bin and tray stand on (just under the bin floor slab)."""
 
@@ -56,7 +60,10 @@ def _box_object(half: np.ndarray, centre: np.ndarray) -> fcl.CollisionObject:
 class CollisionScene:
     """Obstacles in the world frame, metres."""
 
-    def __init__(self, spec: BinSpec, parts: list[EstimatedPart], cloud_world_m: np.ndarray | None = None):
+    def __init__(self, spec: BinSpec, parts: list[EstimatedPart], cloud_world_m: np.ndarray | None = None,
+                 cloud_segment: np.ndarray | None = None):
+        """``cloud_segment`` (N,): the key of the estimate whose segment holds each cloud point, -1 for
+        none (without it, points are assigned to estimates by distance alone)."""
         self.spec = spec
         pad = np.array([WALL_PAD_M, WALL_PAD_M, 0.0])  # walls grow sideways; floors stay where the parts lie
         self.static = [_box_object(h + pad, c) for h, c in container_boxes_world(spec)]
@@ -66,28 +73,33 @@ class CollisionScene:
                              for e in parts}
         self._surface = {e.key: transform_points(e.T_world_part, e.model.sample_surface(400, np.random.default_rng(0)))
                          for e in parts}
-        self.voxels_m, self.voxel_owner = self._unexplained_voxels(cloud_world_m)
+        self.voxels_m, self.voxel_owner = self._unexplained_voxels(cloud_world_m, cloud_segment)
         self._managers: dict = {}  # the scene never changes: each manager is built once
 
-    def _unexplained_voxels(self, cloud: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(V, 3) voxel centres of cloud points no estimate explains, and (V,) the key of the nearest
-        estimate when it is within ``OWNED_M`` (-1 otherwise), so a target's own stray points can be skipped."""
+    def _unexplained_voxels(self, cloud: np.ndarray | None, segment: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(V, 3) voxel centres of cloud points no estimate explains, and (V,) the key of the estimate
+        the points may belong to (-1: none), so a target's own stray points can be skipped: the
+        estimate whose segment holds them, else the nearest estimate within ``OWNED_M`` (no segment)
+        or ``EDGE_OWNED_M`` (with a segment)."""
         if cloud is None or len(cloud) == 0:
             return np.zeros((0, 3)), np.zeros(0, int)
+        segment = np.full(len(cloud), -1) if segment is None else np.asarray(segment, int)
         p_bin = transform_points(inv_T(self.spec.T_world_bin), cloud)
         s = self.spec
         inside = (np.abs(p_bin[:, 0]) < s.inner_length_m / 2 - 0.004) & (np.abs(p_bin[:, 1]) < s.inner_width_m / 2 - 0.004) \
             & (p_bin[:, 2] > 0.004)
-        pts = cloud[inside]
+        pts, seg = cloud[inside], segment[inside]
         keys = np.array(list(self._surface), int)
         if len(keys) and len(pts):
             surf = np.vstack([self._surface[k] for k in keys])
             owner = np.repeat(keys, [len(self._surface[k]) for k in keys])
             d, i = cKDTree(surf).query(pts)
-            pts, d, near = pts[d > EXPLAINED_M], d[d > EXPLAINED_M], owner[i[d > EXPLAINED_M]]
-            near = np.where(d < OWNED_M, near, -1)
+            far = d > EXPLAINED_M
+            pts, d, near, seg = pts[far], d[far], owner[i[far]], seg[far]
+            segmented = np.isin(near, np.unique(segment[segment >= 0]))
+            near = np.where(seg >= 0, seg, np.where(d < np.where(segmented, EDGE_OWNED_M, OWNED_M), near, -1))
         else:
-            near = np.full(len(pts), -1)
+            near = seg
         if not len(pts):
             return np.zeros((0, 3)), np.zeros(0, int)
         cells, idx = np.unique(np.floor(pts / VOXEL_M).astype(int), axis=0, return_index=True)

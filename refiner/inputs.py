@@ -35,6 +35,8 @@ class SceneObservation:
     """(4, 4) pose of the bin frame (inner floor centre) in the camera frame."""
     bin_size_m: tuple
     """(inner length, inner width, depth)."""
+    pixels: np.ndarray | None = None
+    """(N, 2) image (row, col) of each point, when known."""
 
     @functools.cached_property
     def tree_cam(self) -> cKDTree:

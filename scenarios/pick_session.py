@@ -154,7 +154,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                                                         np.array([p.score for p in props]))
             t0 = time.perf_counter()
             est = [EstimatedPart(i, get_part(objs[p.obj_id].name), T_world_cam @ T_ref[i]) for i, p in enumerate(props)]
-            cscene = CollisionScene(spec, est, transform_points(T_world_cam, sobs.points_cam))
+            cscene = CollisionScene(spec, est, transform_points(T_world_cam, sobs.points_cam),
+                                    _segment_of_points(props, sobs.pixels))
             cands = [PlanCandidate(i, e.model, e.T_world_part, float(conf[i])) for i, e in enumerate(est)]
             plan, checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
                                         seed=int(plan_seq.generate_state(1)[0]), avoid=avoid)
@@ -203,6 +204,15 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     finally:
         planner.close()
     return record
+
+
+def _segment_of_points(props, pixels: np.ndarray) -> np.ndarray:
+    """(N,) index of the first proposal whose segment holds each cloud point ((N, 2) row, col), -1 for none."""
+    out = np.full(len(pixels), -1)
+    for i, p in enumerate(props):
+        if p.mask is not None:
+            out[(out < 0) & p.mask[pixels[:, 0], pixels[:, 1]]] = i
+    return out
 
 
 def _occupancy(scene: Scene, bodies: list[int]) -> float:

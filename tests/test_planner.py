@@ -177,3 +177,20 @@ def test_paths_do_not_depend_on_how_fast_the_machine_checks_states():
     slow = plan_joint_path(a, b, slow_wall, lo, hi, seed=5)
     assert fast is not None and np.array_equal(fast, slow)
     assert plan_joint_path(a, b, lambda q: abs(q[0]) > 0.3, lo, hi, seed=5, iterations=3) is None  # no way through
+
+
+def test_cloud_points_in_the_target_segment_are_its_own_and_a_close_neighbour_is_an_obstacle():
+    spec = BinSpec()
+    m = plain_box((40, 30, 20))
+    T = make_T(t=[0.42, 0.0, 0.010])
+    # two unexplained clusters 7 mm above the box top (beyond the 6 mm an estimate explains)
+    xs, ys = np.meshgrid(np.linspace(-0.004, 0.004, 3), np.linspace(-0.004, 0.004, 3))
+    patch = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.027)])
+    cloud = np.vstack([patch + [0.405, 0.0, 0.0], patch + [0.435, 0.0, 0.0]])
+    segment = np.r_[np.zeros(9, int), np.full(9, -1)]  # the first cluster lies in the target's segment
+    with_segments = CollisionScene(spec, [EstimatedPart(0, m, T)], cloud, segment)
+    assert set(with_segments.voxel_owner.tolist()) == {0, -1}
+    owned = with_segments.voxels_m[with_segments.voxel_owner == 0]
+    assert np.all(owned[:, 0] < 0.42) and np.all(with_segments.voxels_m[with_segments.voxel_owner == -1][:, 0] > 0.42)
+    by_distance = CollisionScene(spec, [EstimatedPart(0, m, T)], cloud)  # no segments: both are within 9 mm
+    assert set(by_distance.voxel_owner.tolist()) == {0}
