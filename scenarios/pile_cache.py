@@ -51,7 +51,8 @@ def pile_key(s: Scenario, seed: int, settle_params: SettleParams) -> str:
 def settled_pile(s: Scenario, spec: BinSpec, seed: int, rng: np.random.Generator,
                  settle_params: SettleParams = SettleParams()) -> Pile:
     """The settled pile of ``s`` with ``seed`` (``rng`` drives the drop when it is not cached)."""
-    path = cache_dir("piles") / f"{s.name}-{seed}-{pile_key(s, seed, settle_params)}.json"
+    # named by seed and content only: scenarios with the same bin and parts share their piles
+    path = cache_dir("piles") / f"{seed}-{pile_key(s, seed, settle_params)}.json"
     if path.exists():
         try:
             return pile_from_json(json.loads(path.read_text()))

@@ -27,7 +27,7 @@ def _scene_facts(seed):
 
 def test_a_cached_pile_builds_the_same_scene_without_simulating(fresh_cache, monkeypatch):
     names, T, depth = _scene_facts(3)
-    assert len(list((fresh_cache / "piles").glob("cache-test-3-*.json"))) == 1
+    assert len(list((fresh_cache / "piles").glob("3-*.json"))) == 1
 
     def no_simulation(*a, **k):
         raise AssertionError("the pile was simulated again")
@@ -38,7 +38,7 @@ def test_a_cached_pile_builds_the_same_scene_without_simulating(fresh_cache, mon
 
 def test_a_corrupt_entry_is_simulated_again_to_the_same_scene(fresh_cache, caplog):
     names, T, _ = _scene_facts(4)
-    (path,) = (fresh_cache / "piles").glob("cache-test-4-*.json")
+    (path,) = (fresh_cache / "piles").glob("4-*.json")
     path.write_text("{not json")
     names2, T2, _ = _scene_facts(4)
     assert "unreadable" in caplog.text
@@ -60,3 +60,16 @@ name = "cache-test"
 mix = ["seen"]
 count = 6
 """
+
+
+def test_scenarios_with_the_same_bin_and_parts_share_their_piles(fresh_cache, monkeypatch):
+    import dataclasses
+
+    names, T, _ = _scene_facts(6)
+
+    def no_simulation(*a, **k):
+        raise AssertionError("the pile was simulated again")
+    monkeypatch.setattr(pile_cache, "spawn_pile", no_simulation)
+    other = dataclasses.replace(SMALL, name="renamed", sensor=dataclasses.replace(SMALL.sensor, global_dropout=0.2))
+    with build_scene(other, 6) as scene:
+        assert [p.name for p in scene.pile.parts] == names and np.array_equal(scene.T_cam_part(), T)
