@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import dataclasses
-
 import json
 from pathlib import Path
 
@@ -70,7 +69,7 @@ def scene_meta(scene_dir: Path) -> dict:
     return read_json(path) if path.exists() else {}
 
 
-def detector_params(meta: dict) -> DetectorParams:
+def stored_detector_params(meta: dict) -> DetectorParams:
     """The detector failure rates stored with a scene (defaults for foreign datasets)."""
     known = {f.name for f in dataclasses.fields(DetectorParams)}  # the scenario's 'source' is not a rate
     return DetectorParams(**{k: v for k, v in meta.get("detector", {}).items() if k in known})

@@ -27,11 +27,10 @@ from perception.visibility import visible_fractions
 from planner.collision_scene import CollisionScene, EstimatedPart
 from planner.pick_planner import PickPlanner, PlanCandidate
 from scenarios.bop_export import obj_id
-from scenarios.bop_read import detector_params
 from scenarios.live_refiner import LiveRefiner
 from scenarios.pick_judge import PickFacts, judge
 from scenarios.refine_data import observation_from_arrays
-from scenarios.scene import Scene, build_scene, sensor_params
+from scenarios.scene import Scene, build_scene, detector_params, sensor_params
 from scenarios.spec import Scenario
 
 PARK_Q_RAD = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
@@ -123,8 +122,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     arm = Arm(world, TOOLS[tool][0])
     arm.set_q(PARK_Q_RAD)
     planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
-    det_params = dataclasses.replace(detector_params({"detector": dataclasses.asdict(s.detector)}),
-                                     max_segments=PICK_SEGMENTS)
+    det_params = detector_params(s, max_segments=PICK_SEGMENTS)
     detector = get_source(s.detector.source)
     T_world_cam, K = scene.camera.T_world_cam, scene.camera.intrinsics.K
     record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "parts": len(remaining),

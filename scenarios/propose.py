@@ -8,7 +8,7 @@ import numpy as np
 
 from perception.object_model import load_bop_models
 from perception.proposals import get_source
-from scenarios.bop_read import detector_params, load_frames, scene_dirs, scene_meta
+from scenarios.bop_read import load_frames, scene_dirs, scene_meta, stored_detector_params
 from scenarios.bop_results import Estimate, write_results
 from scenarios.seeds import scene_seed
 
@@ -22,7 +22,7 @@ def propose_dataset(dataset: Path, source: str, seed: int = 0, progress=None,
     models = load_bop_models(dataset) if models is None else models
     estimates = []
     for d in scene_dirs(dataset):
-        params = detector_params(scene_meta(d))
+        params = stored_detector_params(scene_meta(d))
         for frame in load_frames(d):
             rng = np.random.default_rng(scene_seed(seed, frame.scene_id * 1000 + frame.im_id))
             t0 = time.perf_counter()

@@ -16,6 +16,7 @@ from cell.part_catalog import get_part, is_registered, register_part
 from cell.se3 import inv_T
 from cell.world import World
 from perception.camera import Camera, Intrinsics, RGBD, mount_pose
+from perception.proposals import DetectorParams
 from perception.sensor import MATERIAL_CODES, Observation, SensorParams, apply_sensor
 from perception.visibility import visible_fractions
 from scenarios.pile_cache import settled_pile
@@ -34,6 +35,12 @@ def bin_spec(s: Scenario) -> BinSpec:
 def sensor_params(s: Scenario) -> SensorParams:
     """The perception SensorParams from a scenario (same field names)."""
     return SensorParams(**dataclasses.asdict(s.sensor))
+
+
+def detector_params(s: Scenario, **overrides) -> DetectorParams:
+    """The perception DetectorParams from a scenario (same field names; ``detector.source`` picks the
+    proposal source, it is not a parameter of it)."""
+    return DetectorParams(**{k: v for k, v in dataclasses.asdict(s.detector).items() if k != "source"}, **overrides)
 
 
 def camera_setup(s: Scenario, spec: BinSpec) -> tuple[Intrinsics, np.ndarray]:
