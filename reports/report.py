@@ -95,7 +95,7 @@ def build_report(out_dir: Path) -> Path:
     """Build ``out_dir/report`` from ``out_dir/campaign.sqlite``; returns the index.html path."""
     store = RunStore(out_dir, create=False)
     try:
-        config, picks = store.config() or {}, store.picks()
+        config, picks, code = store.config() or {}, store.picks(), store.code_version()
         refined = store.db.execute("SELECT refiner, te_mm, re_deg, adds_mm, confidence FROM candidates WHERE stage='refined' "
                                    "ORDER BY refiner, scene_id, pick_index, key").fetchall()
     finally:
@@ -103,7 +103,7 @@ def build_report(out_dir: Path) -> Path:
     rep = Path(out_dir) / "report"
     rep.mkdir(parents=True, exist_ok=True)
     refiners = sorted({p["refiner"] for p in picks})
-    summary = {"config": config, "refiners": {}}
+    summary = {"config": config, "code_version": code, "refiners": {}}
     figures = []
     for r in refiners:
         s = refiner_summary([p for p in picks if p["refiner"] == r], [x[1:] for x in refined if x[0] == r])
@@ -160,7 +160,7 @@ def _page(summary: dict, refiners: list[str], figures: list[Path]) -> str:
         f"{S[r]['pick_success_ci95'][1]:.1%}]</td><td>{S[r]['picks']}</td><td>{S[r]['refine_ms_median']:.1f}</td></tr>"
         for r in refiners)
     imgs = "".join(f'<figure><img src="{f.name}" alt="{html.escape(f.stem)}"></figure>' for f in figures)
-    cfg = html.escape(json.dumps(summary["config"], sort_keys=True))
+    cfg = html.escape(json.dumps({**summary["config"], "code_version": summary["code_version"]}, sort_keys=True))
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>binpick campaign report</title>"
             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
             "td,th{border:1px solid #bbb;padding:4px 8px;text-align:right}figure{display:inline-block;margin:8px}"

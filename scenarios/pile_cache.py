@@ -16,16 +16,15 @@ import logging
 import os
 import tempfile
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
-import cell
 from cell.bin import BinSpec, spawn_bin
 from cell.cache import cache_dir
 from cell.clutter import Pile, SettleParams, pile_from_json, pile_to_json, spawn_pile
 from cell.part_catalog import get_part
 from cell.world import World
+from scenarios.code_version import source_hash
 from scenarios.spec import Scenario
 
 log = logging.getLogger(__name__)
@@ -34,10 +33,7 @@ VERSION = 1
 
 @lru_cache(maxsize=1)
 def _code_hash() -> str:
-    h = hashlib.sha256(importlib.metadata.version("pybullet").encode())
-    for path in sorted(Path(cell.__file__).parent.glob("*.py")):
-        h.update(path.name.encode() + path.read_bytes())
-    return h.hexdigest()
+    return source_hash("cell", extra=importlib.metadata.version("pybullet").encode())
 
 
 def pile_key(s: Scenario, seed: int, settle_params: SettleParams) -> str:

@@ -2,14 +2,17 @@
 
 WAL journal, one transaction per scene (the scene row, its picks and its candidates together), so
 a campaign killed at any moment keeps every finished scene and none half-written; running the same
-command again skips the finished scenes. The campaign's config is stored once; a different config
-on an existing store is refused. Reports read only this file.
+command again skips the finished scenes. The campaign's config and the code version (a content hash
+of the sources and weights, :mod:`scenarios.code_version`) are stored once; a different config on an
+existing store is refused. Reports read only this file.
 """
 from __future__ import annotations
 
 import json
 import sqlite3
 from pathlib import Path
+
+from scenarios.code_version import code_version
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -67,6 +70,7 @@ class RunStore:
             if stored is None:
                 with self.db:
                     self.db.execute("INSERT INTO campaign VALUES ('config', ?)", (json.dumps(config, sort_keys=True),))
+                    self.db.execute("INSERT INTO campaign VALUES ('code_version', ?)", (code_version(),))
             elif stored != json.loads(json.dumps(config, sort_keys=True)):
                 diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
                 self.db.close()
@@ -79,6 +83,11 @@ class RunStore:
     def config(self) -> dict | None:
         row = self.db.execute("SELECT value FROM campaign WHERE key='config'").fetchone()
         return json.loads(row[0]) if row else None
+
+    def code_version(self) -> str | None:
+        """Content hash of the code that started the campaign (None for stores from before it was kept)."""
+        row = self.db.execute("SELECT value FROM campaign WHERE key='code_version'").fetchone()
+        return row[0] if row else None
 
     def done(self) -> set[tuple[str, int]]:
         """(refiner, scene_id) of every finished scene."""

@@ -188,6 +188,8 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     cells = sum(c["picks"] for z in s["failure_heat_map"].values() for c in z.values())
     assert cells == len(picks)
     assert summary["config"]["refiners"] == ["oracle"]
+    from scenarios.code_version import code_version
+    assert summary["code_version"] == code_version() and len(code_version()) == 16
     fams = {p["family"] for p in picks}
     assert set(s["success_by_family"]) == fams
     for f in fams:
