@@ -123,6 +123,12 @@ def build_report(out_dir: Path) -> Path:
                                      [f"conf {b['confidence_bin'][0]:.1f}-{b['confidence_bin'][1]:.1f} (n={b['candidates']})"
                                       for b in bins], [b["te_mm_median"] for b in bins],
                                      f"{r}: median te (mm) by confidence", "{:.1f} mm"))
+        cal = [b for b in s["confidence_calibration"] if b["picks"]]
+        if cal:
+            figures.append(bar_chart(rep / f"calibration_{r}.png",
+                                     [f"conf {b['confidence_bin'][0]:.1f}-{b['confidence_bin'][1]:.1f} (n={b['picks']})"
+                                      for b in cal], [100 * b["success"] for b in cal],
+                                     f"{r}: pick success (%) by confidence (calibration)", "{:.0f} %"))
         if s["success_by_sweep_level"]:
             lv = s["success_by_sweep_level"]
             param = (config.get("sweep") or "sweep level")

@@ -176,7 +176,7 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     rep = index.parent
     page = index.read_text()
     for img in ("pick_success.png", "latency.png", "heat_oracle.png", "confidence_error_oracle.png",
-                "family_oracle.png"):
+                "calibration_oracle.png", "family_oracle.png"):
         assert (rep / img).stat().st_size > 0 and img in page
     summary = json.loads((rep / "summary.json").read_text())
     picks = picks_of(serial_run)
