@@ -44,9 +44,32 @@ def _median(xs) -> float:
     return float(statistics.median(xs)) if xs else float("nan")
 
 
+EXECUTABLE_TE_MM, EXECUTABLE_RE_DEG = 5.0, 10.0
+"""A refined pose is executable when a grasp planned on it lands where the judge accepts it: within
+5 mm and 10 degrees of the truth (its GRASP_TOL_M and AXIS_TOL_DEG)."""
+
+
+def _family(part: str) -> str:
+    from cell.part_catalog import get_part
+
+    try:
+        return get_part(part).family
+    except (KeyError, ValueError):
+        return "custom"
+
+
+def _executable_recall(refined: list[tuple]) -> dict:
+    """Share of the refined candidates per part family whose pose is executable (Fig. 3d)."""
+    by = {}
+    for te, re, _, _, part in refined:
+        if te is not None and re is not None:
+            by.setdefault(_family(part), []).append(te <= EXECUTABLE_TE_MM and re <= EXECUTABLE_RE_DEG)
+    return {f: sum(v) / len(v) for f, v in sorted(by.items())}
+
+
 def refiner_summary(picks: list[dict], refined: list[tuple]) -> dict:
     """Every reported number of one refiner, from its picks and its refined candidates
-    (te mm, re deg, ADD-S mm, confidence)."""
+    (te mm, re deg, ADD-S mm, confidence, part)."""
     n, ok = len(picks), sum(p["success"] for p in picks)
     lo, hi = wilson_interval(ok, n)
     fails = Counter(p["cause"] for p in picks if not p["success"])
@@ -88,6 +111,7 @@ def refiner_summary(picks: list[dict], refined: list[tuple]) -> dict:
         "success_by_sweep_level": sweep,
         "success_by_family": {f: sum(p["success"] for p in picks if p["family"] == f) /
                               max(1, sum(p["family"] == f for p in picks)) for f in families},
+        "executable_pose_recall_by_family": _executable_recall(refined),
     }
 
 
@@ -96,7 +120,7 @@ def build_report(out_dir: Path) -> Path:
     store = RunStore(out_dir, create=False)
     try:
         config, picks, code = store.config() or {}, store.picks(), store.code_version()
-        refined = store.db.execute("SELECT refiner, te_mm, re_deg, adds_mm, confidence FROM candidates WHERE stage='refined' "
+        refined = store.db.execute("SELECT refiner, te_mm, re_deg, adds_mm, confidence, part FROM candidates WHERE stage='refined' "
                                    "ORDER BY refiner, scene_id, pick_index, key").fetchall()
     finally:
         store.close()
@@ -136,6 +160,11 @@ def build_report(out_dir: Path) -> Path:
                                      [100 * x["pick_success"] for x in lv], f"{r}: pick success (%) by level, 95 % CI",
                                      "{:.0f} %", [100 * x["pick_success_ci95"][0] for x in lv],
                                      [100 * x["pick_success_ci95"][1] for x in lv]))
+        recall = s["executable_pose_recall_by_family"]
+        if recall:
+            figures.append(bar_chart(rep / f"recall_{r}.png", list(recall), [100 * v for v in recall.values()],
+                                     f"{r}: executable pose recall by part family (%, te <= 5 mm, re <= 10 deg)",
+                                     "{:.0f} %"))
         fam = s["success_by_family"]
         if fam:
             figures.append(bar_chart(rep / f"family_{r}.png", list(fam), [100 * v for v in fam.values()],

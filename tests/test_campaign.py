@@ -176,7 +176,7 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     rep = index.parent
     page = index.read_text()
     for img in ("pick_success.png", "latency.png", "heat_oracle.png", "confidence_error_oracle.png",
-                "calibration_oracle.png", "family_oracle.png"):
+                "calibration_oracle.png", "family_oracle.png", "recall_oracle.png"):
         assert (rep / img).stat().st_size > 0 and img in page
     summary = json.loads((rep / "summary.json").read_text())
     picks = picks_of(serial_run)
@@ -190,6 +190,7 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     assert summary["config"]["refiners"] == ["oracle"]
     from scenarios.code_version import code_version
     assert summary["code_version"] == code_version() and len(code_version()) == 16
+    assert set(summary["refiners"]["oracle"]["executable_pose_recall_by_family"].values()) == {1.0}  # oracle poses
     fams = {p["family"] for p in picks}
     assert set(s["success_by_family"]) == fams
     for f in fams:
