@@ -5,13 +5,11 @@ compound of convex hulls, keeping every concavity); files are cached by the mode
 """
 from __future__ import annotations
 
-import os
-import tempfile
 
 import numpy as np
 import trimesh
 
-from cell.cache import cache_dir
+from cell.cache import cache_dir, write_text_atomic
 from cell.part_model import PartModel
 from cell.se3 import pos_quat_from_T
 from cell.world import World
@@ -25,14 +23,7 @@ def write_pieces_obj(pieces, path) -> None:
         lines += [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in piece.vertices]
         lines += [f"f {a + offset} {b + offset} {c + offset}" for a, b, c in piece.faces]
         offset += len(piece.vertices)
-    _atomic_write(path, "\n".join(lines) + "\n")
-
-
-def _atomic_write(path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 def part_files(model: PartModel) -> tuple[str, str]:
@@ -42,7 +33,7 @@ def part_files(model: PartModel) -> tuple[str, str]:
     if not col.exists():
         write_pieces_obj(model.pieces, col)
     if not vis.exists():
-        _atomic_write(vis, trimesh.exchange.obj.export_obj(model.mesh, include_normals=False,
+        write_text_atomic(vis, trimesh.exchange.obj.export_obj(model.mesh, include_normals=False,
                                                           include_color=False, include_texture=False))
     return str(col), str(vis)
 

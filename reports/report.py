@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from cell.bin import ZONES
+from cell.part_catalog import get_part
 from reports.figures import bar_chart, heat_map
 from scenarios.pick_judge import CAUSES
 from scenarios.run_store import RunStore
@@ -50,8 +51,6 @@ EXECUTABLE_TE_MM, EXECUTABLE_RE_DEG = 5.0, 10.0
 
 
 def _family(part: str) -> str:
-    from cell.part_catalog import get_part
-
     try:
         return get_part(part).family
     except (KeyError, ValueError):

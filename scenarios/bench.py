@@ -16,14 +16,14 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
     import numpy as np
 
     from scenarios.pile_cache import simulate_pile
-    from scenarios.scene import bin_spec
+    from scenarios.scene import bin_spec, seed_streams
 
     s = load_scenario(scenario)
     simulate, build, render, parts, steps, step_ms = [], [], [], [], [], []
     for k in range(repeats):
         seed_k = scene_seed(seed, k)
         t0 = time.perf_counter()
-        pile = simulate_pile(s, bin_spec(s), np.random.default_rng(np.random.SeedSequence(seed_k).spawn(2)[0]))
+        pile = simulate_pile(s, bin_spec(s), np.random.default_rng(seed_streams(seed_k)[0]))
         simulate.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         with build_scene(s, seed_k) as scene:

@@ -13,14 +13,12 @@ import hashlib
 import importlib.metadata
 import json
 import logging
-import os
-import tempfile
 from functools import lru_cache
 
 import numpy as np
 
 from cell.bin import BinSpec, spawn_bin
-from cell.cache import cache_dir
+from cell.cache import cache_dir, write_text_atomic
 from cell.clutter import Pile, SettleParams, pile_from_json, pile_to_json, spawn_pile
 from cell.part_catalog import get_part
 from cell.world import World
@@ -55,10 +53,7 @@ def settled_pile(s: Scenario, spec: BinSpec, seed: int, rng: np.random.Generator
         except (OSError, ValueError, KeyError, TypeError) as e:
             log.warning("pile cache %s unreadable (%s); simulating the pile again", path, e)
     pile = simulate_pile(s, spec, rng, settle_params)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(pile_to_json(pile), f)
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(pile_to_json(pile)))
     return pile
 
 

@@ -100,12 +100,18 @@ def register_custom_parts(s: Scenario) -> None:
             register_part(part_from_mesh_file(path, path.stem))
 
 
+def seed_streams(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
+    """(pile, sensor) streams of a scene seed: independent, so sensor settings never change the pile."""
+    pile_seq, sensor_seq = np.random.SeedSequence(seed).spawn(2)
+    return pile_seq, sensor_seq
+
+
 def build_scene(s: Scenario, seed: int, settle_params: SettleParams = SettleParams()) -> Scene:
     """Build, settle, render and observe one scene of scenario ``s`` with ``seed``.
 
     The settled pile comes from :func:`scenarios.pile_cache.settled_pile` (simulated once per seed)
     and is spawned at rest in a fresh World."""
-    pile_seq, sensor_seq = np.random.SeedSequence(seed).spawn(2)
+    pile_seq, sensor_seq = seed_streams(seed)
     spec = bin_spec(s)
     register_custom_parts(s)
     settled = settled_pile(s, spec, seed, np.random.default_rng(pile_seq), settle_params)
