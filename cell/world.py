@@ -132,10 +132,13 @@ class World:
     @contextlib.contextmanager
     def frozen(self, body_ids):
         """Make bodies static for the duration (their resting contacts then cost nothing); their
-        mass and inertia are restored and their velocities zeroed afterwards."""
+        mass and inertia are restored afterwards, and their velocities zeroed on both sides."""
         saved = {b: self.p.getDynamicsInfo(b, -1)[:3:2] for b in body_ids}
         for b in saved:
             self.p.changeDynamics(b, -1, mass=0.0)
+            # a zero-mass body keeps its velocity: a resting part's jitter would drift it, static,
+            # into its neighbours for as long as it is frozen
+            self.p.resetBaseVelocity(b, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
         try:
             yield
         finally:

@@ -8,7 +8,9 @@ score first.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
+from typing import Iterator
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -16,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from perception.camera import backproject_K
 from perception.mask_degrade import degrade_masks
 from perception.object_model import ObjectModel
-from perception.proposals import DetectorParams, Frame, Proposal, register_source
+from perception.proposals import DetectorParams, Frame, Proposal, get_source, register_source
 from perception.registration import register
 from perception.template_match import TEMPLATE_GRID, match_template
 
@@ -26,9 +28,11 @@ def _fit_score(residual_m: float, n_points: int) -> float:
     return float(np.exp(-residual_m / 0.002) * min(1.0, n_points / 300.0))
 
 
-def _from_segments(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
-                   rng: np.random.Generator, estimate) -> list[Proposal]:
-    out = []
+def _segment_stream(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
+                    rng: np.random.Generator, estimate) -> Iterator[Proposal | None]:
+    """One proposal per degraded segment (None where it has too few points), the largest segment
+    first when ``params.max_segments`` is set, in ground-truth order otherwise; lazily, so a caller
+    can stop after any number of segments."""
     segments = degrade_masks(frame.gt, frame.depth_m, params, rng)
     if params.max_segments > 0:
         segments = sorted(segments, key=lambda s: -int(s.mask.sum()))[: params.max_segments]
@@ -36,27 +40,65 @@ def _from_segments(frame: Frame, models: dict[int, ObjectModel], params: Detecto
         t0 = time.perf_counter()
         pts, _ = backproject_K(frame.depth_m, frame.K, seg.mask)
         if len(pts) < params.min_points:
+            yield None
             continue
         obj = frame.gt[seg.gt_index].obj_id
         T, residual = estimate(pts, models[obj], rng, frame)
-        out.append(Proposal(obj, T, _fit_score(residual, len(pts)), seg.gt_index, seg.mask, seg.leaked,
-                            time.perf_counter() - t0))
-    out.sort(key=lambda p: -p.score)
-    return out[: params.max_candidates]
+        yield Proposal(obj, T, _fit_score(residual, len(pts)), seg.gt_index, seg.mask, seg.leaked,
+                       time.perf_counter() - t0)
+
+
+def _best_first(props: list[Proposal], params: DetectorParams) -> list[Proposal]:
+    return sorted(props, key=lambda p: -p.score)[: params.max_candidates]
+
+
+def _registered(pts, model, rng, frame):
+    return register(pts, model, rng, frame.depth_m, frame.K)
+
+
+def _template_matched(pts, model, rng, frame):
+    return match_template(pts, model, TEMPLATE_GRID, rng)
+
+
+SEGMENT_ESTIMATORS = {"detector": _registered, "template": _template_matched}
+"""The sources that estimate one pose per segment, and how."""
 
 
 @register_source("detector")
 def detector(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
              rng: np.random.Generator) -> list[Proposal]:
     """Degraded instance masks, each registered to its part model (principal axes + ICP)."""
-    return _from_segments(frame, models, params, rng, lambda pts, m, r, f: register(pts, m, r, f.depth_m, f.K))
+    return _best_first([p for p in _segment_stream(frame, models, params, rng, _registered) if p is not None], params)
 
 
 @register_source("template")
 def template(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
              rng: np.random.Generator) -> list[Proposal]:
     """Degraded instance masks, each matched against 720 model views at grid orientations."""
-    return _from_segments(frame, models, params, rng, lambda pts, m, r, f: match_template(pts, m, TEMPLATE_GRID, r))
+    return _best_first([p for p in _segment_stream(frame, models, params, rng, _template_matched) if p is not None],
+                       params)
+
+
+def proposal_rounds(source: str, frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
+                    rng: np.random.Generator, segment_counts: tuple[int, ...]) -> Iterator[list[Proposal]]:
+    """The proposals of ``source`` after estimating the largest ``segment_counts[0]`` segments, then
+    ``segment_counts[1]``, ..., each round reusing the segments already estimated: round k equals one
+    call with ``max_segments = segment_counts[k]``. Ends early when the segments run out; a source
+    without segments gives one round."""
+    if source not in SEGMENT_ESTIMATORS:
+        yield get_source(source)(frame, models, params, rng)
+        return
+    stream = _segment_stream(frame, models, dataclasses.replace(params, max_segments=max(segment_counts)), rng,
+                             SEGMENT_ESTIMATORS[source])
+    done, seen = [], 0
+    for n in segment_counts:
+        for p in itertools.islice(stream, n - seen):
+            seen += 1
+            if p is not None:
+                done.append(p)
+        yield _best_first(done, params)
+        if seen < n:
+            return
 
 
 @dataclasses.dataclass(frozen=True)

@@ -21,7 +21,8 @@ from cell.part_catalog import get_part
 from cell.pick_execution import ACTIVE_RADIUS_M, Motion, PickMotions, T_world_body, body_position, execute_pick
 from cell.se3 import inv_T, transform_points
 from perception.object_model import from_part
-from perception.proposals import Frame, GTInstance, get_source
+from perception.proposal_sources import proposal_rounds
+from perception.proposals import Frame, GTInstance
 from perception.sensor import MATERIAL_CODES, apply_sensor
 from perception.visibility import visible_fractions
 from planner.collision_scene import CollisionScene, EstimatedPart
@@ -37,8 +38,10 @@ PARK_Q_RAD = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
 """The arm swung to the side away from the tray, out of the camera's view while imaging."""
 TOOLS = {"suction": ("suction",), "jaw": ("jaw",), "auto": ("suction", "jaw")}
 MAX_CONSECUTIVE_FAILURES = 3
-PICK_SEGMENTS = 10
-"""Segments the detector registers per pick (the largest); the rest of the cloud is obstacle voxels."""
+PICK_SEGMENTS = (10, 20, 40, 64)
+"""Segments the detector registers per pick (the largest first): the first count, and the next one
+whenever no grasp on those passes (a dense pile's largest segments are often all blocked); what is
+not estimated stays in the cloud as obstacle voxels."""
 
 
 @dataclasses.dataclass
@@ -122,8 +125,6 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     arm = Arm(world, TOOLS[tool][0])
     arm.set_q(PARK_Q_RAD)
     planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
-    det_params = detector_params(s, max_segments=PICK_SEGMENTS)
-    detector = get_source(s.detector.source)
     T_world_cam, K = scene.camera.T_world_cam, scene.camera.intrinsics.K
     record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "parts": len(remaining),
               "picks": [], "frames": [],
@@ -140,24 +141,34 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                                sensor_params(s), np.random.default_rng(sensor_seq))
             gts = _frame_truth(scene, remaining, clean.seg)
             sec["render"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
             frame = Frame(seed, k, obs.depth_m.astype(float), K, tuple(gts))
-            props = detector(frame, objs, det_params, np.random.default_rng(det_seq))
-            sec["propose"] = time.perf_counter() - t0
             sobs = observation_from_arrays(obs.depth_m.astype(float), K, obs.confidence, obs.rgb,
                                            inv_T(T_world_cam), spec.T_world_bin, (spec.inner_length_m, spec.inner_width_m, spec.depth_m))
-            T0 = np.array([p.T_cam_part for p in props]).reshape(-1, 4, 4)
-            Tg = np.array([gts[p.gt_index].T_cam_part for p in props]).reshape(-1, 4, 4)
-            T_ref, conf, sec["refine"] = refiner.refine(sobs, T0, [objs[p.obj_id] for p in props], Tg,
+            sec.update(propose=0.0, refine=0.0, plan=0.0)
+            rounds = proposal_rounds(s.detector.source, frame, objs, detector_params(s), np.random.default_rng(det_seq),
+                                     PICK_SEGMENTS)
+            while True:
+                t0 = time.perf_counter()
+                more = next(rounds, None)
+                sec["propose"] += time.perf_counter() - t0
+                if more is None:
+                    break
+                props = more
+                T0 = np.array([p.T_cam_part for p in props]).reshape(-1, 4, 4)
+                Tg = np.array([gts[p.gt_index].T_cam_part for p in props]).reshape(-1, 4, 4)
+                T_ref, conf, dt_refine = refiner.refine(sobs, T0, [objs[p.obj_id] for p in props], Tg,
                                                         np.array([p.score for p in props]))
-            t0 = time.perf_counter()
-            est = [EstimatedPart(i, get_part(objs[p.obj_id].name), T_world_cam @ T_ref[i]) for i, p in enumerate(props)]
-            cscene = CollisionScene(spec, est, transform_points(T_world_cam, sobs.points_cam),
-                                    _segment_of_points(props, sobs.pixels))
-            cands = [PlanCandidate(i, e.model, e.T_world_part, float(conf[i])) for i, e in enumerate(est)]
-            plan, checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
-                                        seed=int(plan_seq.generate_state(1)[0]), avoid=avoid)
-            sec["plan"] = time.perf_counter() - t0
+                sec["refine"] += dt_refine
+                t0 = time.perf_counter()
+                est = [EstimatedPart(i, get_part(objs[p.obj_id].name), T_world_cam @ T_ref[i]) for i, p in enumerate(props)]
+                cscene = CollisionScene(spec, est, transform_points(T_world_cam, sobs.points_cam),
+                                        _segment_of_points(props, sobs.pixels))
+                cands = [PlanCandidate(i, e.model, e.T_world_part, float(conf[i])) for i, e in enumerate(est)]
+                plan, checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
+                                            seed=int(plan_seq.generate_state(1)[0]), avoid=avoid)
+                sec["plan"] += time.perf_counter() - t0
+                if plan is not None:
+                    break
             cand_rows = _candidate_rows(props, gts, objs, T0, T_ref, conf, checks)
             record["frames"].append({"pick_index": k, "candidates": cand_rows})
             key = plan.key if plan is not None else (int(np.argmax(conf)) if len(conf) else -1)

@@ -139,3 +139,28 @@ def test_pick_cli_writes_the_record_and_pictures(tmp_path, capsys):
     assert len(rec["picks"]) == 1 and rec["refiner"] == "none"
     if rec["picks"][0]["cause"] != "planning_rejection":
         assert (tmp_path / "pick_00.png").stat().st_size > 10_000
+
+
+def test_more_segments_are_registered_when_no_grasp_on_the_largest_passes(monkeypatch):
+    """A dense pile's largest segments are often all blocked: the session asks for more, and the
+    first ones' estimates stay what they were."""
+    from planner.pick_planner import PickPlanner
+    from scenarios import pick_session
+    from scenarios.live_refiner import pick_refiner
+    from scenarios.spec import load_scenario
+
+    rounds = []
+    real_plan = PickPlanner.plan
+
+    def plan_needing_more_than_four(self, candidates, *args, **kwargs):
+        rounds.append([c.T_world_part.copy() for c in candidates])
+        if len(candidates) <= 4:
+            return None, []
+        return real_plan(self, candidates, *args, **kwargs)
+
+    monkeypatch.setattr(pick_session, "PICK_SEGMENTS", (4, 8, 64))
+    monkeypatch.setattr(PickPlanner, "plan", plan_needing_more_than_four)
+    rec = pick_session.pick_scene(load_scenario("sparse"), 1, pick_refiner("oracle"), "auto", max_picks=1)
+    assert [len(r) for r in rounds] == [4, 8]
+    assert all(any(np.array_equal(a, b) for b in rounds[1]) for a in rounds[0])  # oracle poses: the same parts
+    assert rec["picks"][0]["cause"] != "planning_rejection" and len(rec["frames"][0]["candidates"]) == 8

@@ -70,6 +70,23 @@ def test_leaked_mask_contains_points_of_another_part(dataset):
     assert all(np.all(inst[s.mask] == s.gt_index) for s in clean)
 
 
+def test_proposal_rounds_add_segments_and_equal_one_call_each(dataset):
+    """A pick asks for more segments when no grasp on the largest passes; the rounds must not
+    re-estimate (or change) what an earlier round gave."""
+    from perception.object_model import load_bop_models
+    from perception.proposal_sources import proposal_rounds
+
+    frame = load_frames(scene_dirs(dataset)[0])[0]
+    models = load_bop_models(dataset)
+    rounds = list(proposal_rounds("detector", frame, models, DetectorParams(), np.random.default_rng(5), (3, 6, 64)))
+    assert [len(r) for r in rounds[:2]] == [3, 6] and len(rounds[-1]) > 6
+    for r, n in zip(rounds, (3, 6, 64)):
+        once = get_source("detector")(frame, models, DetectorParams(max_segments=n), np.random.default_rng(5))
+        assert [(p.gt_index, p.score) for p in r] == [(p.gt_index, p.score) for p in once]
+        assert all(np.array_equal(p.T_cam_part, q.T_cam_part) for p, q in zip(r, once))
+    assert len(list(proposal_rounds("perturbed", frame, models, DetectorParams(), np.random.default_rng(5), (3, 6)))) == 1
+
+
 def test_unknown_source_lists_available():
     with pytest.raises(UnknownSource, match="detector"):
         get_source("oracle-magic")

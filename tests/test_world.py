@@ -30,3 +30,16 @@ def test_save_and_restore_state(world):
     assert fallen < 0.9
     world.restore_state(sid)
     assert p.getBasePositionAndOrientation(body)[0][2] == pytest.approx(1.0)
+
+
+def test_a_frozen_body_stays_put_even_when_it_was_moving(world):
+    """Zero mass alone keeps a body's velocity: a jittering part would drift, static, into its neighbours."""
+    p = world.p
+    body = p.createMultiBody(1.0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.02] * 3), basePosition=[0, 0, 1])
+    p.resetBaseVelocity(body, [0.01, 0.0, 0.0], [0.0, 0.0, 0.1])
+    with world.frozen([body]):
+        world.step(240)
+        pos, quat = p.getBasePositionAndOrientation(body)
+        assert np.allclose(pos, [0, 0, 1], atol=1e-9) and np.allclose(quat, [0, 0, 0, 1], atol=1e-9)
+    assert p.getDynamicsInfo(body, -1)[0] == pytest.approx(1.0)
+    assert np.allclose(p.getBaseVelocity(body)[0], 0.0)
