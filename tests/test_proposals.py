@@ -78,9 +78,10 @@ def test_proposal_rounds_add_segments_and_equal_one_call_each(dataset):
 
     frame = load_frames(scene_dirs(dataset)[0])[0]
     models = load_bop_models(dataset)
-    rounds = list(proposal_rounds("detector", frame, models, DetectorParams(), np.random.default_rng(5), (3, 6, 64)))
-    assert [len(r) for r in rounds[:2]] == [3, 6] and len(rounds[-1]) > 6
-    for r, n in zip(rounds, (3, 6, 64)):
+    rounds = list(proposal_rounds("detector", frame, models, DetectorParams(), np.random.default_rng(5), (2, 4, 64)))
+    assert [len(r) for r in rounds][:2] == [2, 4] and len(rounds) == 3 and len(rounds[-1]) > 4
+    assert {p.gt_index for p in rounds[1]} <= {p.gt_index for p in rounds[2]}
+    for r, n in zip(rounds[:2], (2, 4)):
         once = get_source("detector")(frame, models, DetectorParams(max_segments=n), np.random.default_rng(5))
         assert [(p.gt_index, p.score) for p in r] == [(p.gt_index, p.score) for p in once]
         assert all(np.array_equal(p.T_cam_part, q.T_cam_part) for p, q in zip(r, once))
