@@ -52,6 +52,11 @@ def _best_first(props: list[Proposal], params: DetectorParams) -> list[Proposal]
     return sorted(props, key=lambda p: -p.score)[: params.max_candidates]
 
 
+def _every_segment(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams, rng: np.random.Generator,
+                   estimate) -> list[Proposal]:
+    return _best_first([p for p in _segment_stream(frame, models, params, rng, estimate) if p is not None], params)
+
+
 def _registered(pts, model, rng, frame):
     return register(pts, model, rng, frame.depth_m, frame.K)
 
@@ -68,15 +73,14 @@ SEGMENT_ESTIMATORS = {"detector": _registered, "template": _template_matched}
 def detector(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
              rng: np.random.Generator) -> list[Proposal]:
     """Degraded instance masks, each registered to its part model (principal axes + ICP)."""
-    return _best_first([p for p in _segment_stream(frame, models, params, rng, _registered) if p is not None], params)
+    return _every_segment(frame, models, params, rng, _registered)
 
 
 @register_source("template")
 def template(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
              rng: np.random.Generator) -> list[Proposal]:
     """Degraded instance masks, each matched against 720 model views at grid orientations."""
-    return _best_first([p for p in _segment_stream(frame, models, params, rng, _template_matched) if p is not None],
-                       params)
+    return _every_segment(frame, models, params, rng, _template_matched)
 
 
 def proposal_rounds(source: str, frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
