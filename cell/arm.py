@@ -69,11 +69,12 @@ class Arm:
         """(6,) joint positions, radians."""
         return np.array([s[0] for s in self.world.p.getJointStates(self.body, ARM_JOINTS)])
 
-    def set_q(self, q_rad: np.ndarray) -> None:
-        """Teleport the joints (no physics) and hold them there."""
-        for j, v in zip(ARM_JOINTS, q_rad):
-            self.world.p.resetJointState(self.body, j, float(v), 0.0)
-        self._command(np.asarray(q_rad, float), np.zeros(6))
+    def set_q(self, q_rad: np.ndarray, qd_rad_s: np.ndarray | None = None) -> None:
+        """Teleport the joints (no physics) to (6,) positions, with (6,) velocities (default 0), and hold them."""
+        qd = np.zeros(6) if qd_rad_s is None else np.asarray(qd_rad_s, float)
+        for j, v, w in zip(ARM_JOINTS, q_rad, qd):
+            self.world.p.resetJointState(self.body, j, float(v), float(w))
+        self._command(np.asarray(q_rad, float), qd)
 
     def T_world_tcp(self) -> np.ndarray:
         """4x4 world pose of the tool centre point."""

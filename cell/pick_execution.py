@@ -1,15 +1,19 @@
 """Executing one pick in physics and recording what happened (the facts a judge needs).
 
-The motion arrives as plain arrays. Free-space motion to the pre-grasp runs kinematically (the arm
-is teleported; nothing is in contact there, the planner checked it); the approach, the grasp, the
-lift, the transfer while holding and the release are simulated step by step. Contacts of the arm
-with the bin and with other parts, the seal or finger gap, and any loss of the part are recorded.
-Parts far from the target are frozen during the grasp and lift, and the whole pile during the
-transfer and release (nothing touches it then), which keeps a dense pile's step cost down.
+The motion arrives as plain arrays. Free-space motion runs kinematically (the arm is teleported):
+the path to the pre-grasp, and the straight approach for as long as every link of the arm stays
+``FREE_CLEARANCE_M`` from every part and the bin in physics (a distance query, not the planner's
+belief); from there into contact, the grasp, the lift, the transfer while holding and the release
+are simulated step by step. Contacts of the arm with the bin and with other parts, the seal or
+finger gap, and any loss of the part are recorded. Parts far from the target are frozen during the
+grasp and lift, the parts near it as soon as the lifted part and the arm are clear of them, and the
+whole pile during the transfer and release (nothing touches it then), which keeps a dense pile's
+step cost down.
 A physics blow-up (non-finite state, a body moving faster than 10 m/s) ends the pick as a fault.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 
@@ -25,6 +29,10 @@ RELEASE_SETTLE_S = 0.8
 ACTIVE_RADIUS_M = 0.10
 """Parts this close to the target are simulated while it is grasped and lifted; the rest of the
 pile is frozen (static) meanwhile: a local disturbance does not reach across the bin in 2 s."""
+FREE_CLEARANCE_M = 0.015
+"""Closer than this to a part or the bin, the arm's motion is simulated instead of teleported."""
+NEARBY_M = 0.30
+"""Bodies whose centre is this close to the target are the ones a clearance query looks at."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +79,10 @@ class ExecutionReport:
     """Part bodies resting in the tray after the release."""
     fault: str = ""
     """Non-empty on a physics fault: what went wrong."""
+    approach_teleported_s: float = 0.0
+    """How much of the approach (trajectory seconds) ran kinematically, clear of everything."""
+    lift_clear_after_s: float | None = None
+    """Simulated seconds into the lift after which arm and part were clear of the pile (None: never)."""
     seconds: dict = dataclasses.field(default_factory=dict)
 
 
@@ -84,6 +96,30 @@ def _check_physics(world, bodies) -> str:
         if np.linalg.norm(lin) > MAX_SPEED_M_S:
             return f"body {b} moves at {np.linalg.norm(lin):.1f} m/s"
     return ""
+
+
+def clear_of(world, body: int, others, clearance_m: float) -> bool:
+    """True when no link of ``body`` is within ``clearance_m`` of any body in ``others``."""
+    return all(not world.p.getClosestPoints(body, o, clearance_m) for o in others)
+
+
+def free_prefix(world, arm: Arm, m: Motion, others, clearance_m: float = FREE_CLEARANCE_M) -> int:
+    """Teleport the arm along ``m`` while it stays ``clearance_m`` clear of ``others``; the arm is
+    left at the last clear sample (with its velocity), whose index is returned (0: none was clear
+    beyond the start). The rest of ``m`` from there is for physics."""
+    k = 0
+    for i in range(len(m.times_s)):
+        arm.set_q(m.q_rad[i])
+        if not clear_of(world, arm.body, others, clearance_m):
+            break
+        k = i
+    arm.set_q(m.q_rad[k], m.qd_rad_s[k])
+    return k
+
+
+def motion_from(m: Motion, k: int) -> Motion:
+    """The part of ``m`` from sample ``k`` on, its times starting at 0."""
+    return Motion(m.times_s[k:] - m.times_s[k], m.q_rad[k:], m.qd_rad_s[k:])
 
 
 def body_position(world, body: int) -> np.ndarray:
@@ -152,10 +188,15 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     rep.seconds["free"] = time.perf_counter() - t0
 
     centre = body_position(world, target_body)
-    far = [b for b in part_bodies if np.linalg.norm(body_position(world, b) - centre) > active_radius_m]
-    with world.frozen(far):
+    dist = {b: np.linalg.norm(body_position(world, b) - centre) for b in part_bodies}
+    far = [b for b in part_bodies if dist[b] > active_radius_m]
+    near = [b for b in part_bodies if dist[b] <= active_radius_m]
+    nearby = [bin_body] + [b for b in part_bodies if dist[b] <= NEARBY_M]
+    with world.frozen(far), contextlib.ExitStack() as lifted_clear:
         t0 = time.perf_counter()
-        follow(motions.approach, approach_step)
+        k_free = free_prefix(world, arm, motions.approach, nearby)
+        rep.approach_teleported_s = float(motions.approach.times_s[k_free])
+        follow(motion_from(motions.approach, k_free), approach_step)
         if not rep.fault:
             if cup is not None:
                 rep.grasp_state = cup.activate().reason
@@ -166,6 +207,8 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
 
         t0 = time.perf_counter()
         if not rep.fault:
+            lift_steps = [0]
+
             def on_lift():
                 grip_step()
                 watch_approach()
@@ -173,6 +216,13 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
                 # the walls, not the floor the part was lying on
                 if b >= 0 and any(c[5][2] > spec.T_world_bin[2, 3] + 0.01 for c in p.getContactPoints(b, bin_body)):
                     rep.load_bin_contact = True
+                lift_steps[0] += 1
+                if lift_steps[0] % 5 == 0 and rep.lift_clear_after_s is None:
+                    rest = [o for o in nearby if o != b]
+                    if clear_of(world, arm.body, rest, FREE_CLEARANCE_M) and (b < 0 or clear_of(world, b, rest, FREE_CLEARANCE_M)):
+                        # nothing moving touches the parts near the target any more: they keep still
+                        lifted_clear.enter_context(world.frozen([o for o in near if o != b]))
+                        rep.lift_clear_after_s = lift_steps[0] * world.settings.time_step_s
             follow(motions.lift, on_lift, from_here=True)
             rep.held_after_lift = held() >= 0 and rep.grasped_body >= 0
             if rep.grasped_body >= 0 and not rep.held_after_lift:

@@ -53,17 +53,22 @@ def best_templates(segment_cam: np.ndarray, model: ObjectModel, grid: np.ndarray
     tree = cKDTree(segment_cam)
     sub = rng.choice(len(model.points_m), min(len(model.points_m), 4 * points_per_template), replace=False)
     pts, nrm = model.points_m[sub], model.normals[sub]
-    scored = []
-    for Rg in grid:
-        R = A @ Rg
-        facing = (nrm @ R.T) @ view < 0
-        vis = pts[facing][:points_per_template] @ R.T
-        if len(vis) < 10:
-            continue
-        t = centroid - vis.mean(axis=0)
-        scored.append((float(tree.query(vis + t)[0].mean()), R, t))
-    scored.sort(key=lambda s: s[0])
-    return [(R, t, s) for s, R, t in scored[:k]]
+    R_all = A @ grid  # (G, 3, 3)
+    facing = nrm @ np.einsum("gji,j->gi", R_all, view).T < 0  # (P, G): n . R^T view < 0
+    # per template its first ``points_per_template`` facing points, in the order of ``sub``
+    used = facing & (np.cumsum(facing, axis=0) <= points_per_template)
+    count = used.sum(axis=0)
+    ok = np.flatnonzero(count >= 10)
+    if not len(ok):
+        return []
+    order = np.argsort(~used[:, ok], axis=0, kind="stable")[:points_per_template].T  # (G', k) point indices
+    valid = np.arange(order.shape[1])[None] < count[ok][:, None]
+    vis = np.einsum("gij,gkj->gki", R_all[ok], pts[order])  # (G', k, 3)
+    t = centroid - (vis * valid[..., None]).sum(axis=1) / count[ok][:, None]
+    dist = tree.query((vis + t[:, None]).reshape(-1, 3))[0].reshape(vis.shape[:2])
+    score = (dist * valid).sum(axis=1) / count[ok]
+    best = np.argsort(score, kind="stable")[:k]
+    return [(R_all[ok[i]], t[i], float(score[i])) for i in best]
 
 
 def match_template(segment_cam: np.ndarray, model: ObjectModel, grid: np.ndarray, rng: np.random.Generator,

@@ -9,7 +9,8 @@ from cell.bin import BinSpec, spawn_bin
 from cell.clutter import settle
 from cell.part_body import spawn_part
 from cell.part_catalog import get_part
-from cell.pick_execution import Motion, PickMotions, T_world_body, _check_physics, execute_pick
+from cell.pick_execution import (FREE_CLEARANCE_M, Motion, PickMotions, T_world_body, _check_physics, clear_of,
+                                 execute_pick, free_prefix)
 from cell.se3 import make_T
 from cell.world import World
 from perception.object_model import from_part
@@ -19,8 +20,9 @@ from scenarios.pick_judge import CAUSES, PickFacts, judge
 from scenarios.pick_session import PARK_Q_RAD, grasp_errors
 
 
-def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0)):
-    """Pick one part lying alone in the bin, planning on its true pose shifted by ``offset_m``."""
+def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = False):
+    """Pick one part lying alone in the bin, planning on its true pose shifted by ``offset_m``;
+    ``check_free_prefix`` also checks where the kinematic part of the approach ends."""
     spec = BinSpec()
     with World() as w:
         bodies = spawn_bin(w, spec)
@@ -39,6 +41,15 @@ def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0)):
             planner.close()
         assert plan is not None
         mot = lambda j: Motion(j.times_s, j.q_rad, j.qd_rad_s)
+        if check_free_prefix:
+            approach = mot(plan.approach)
+            arm.set_q(plan.to_pregrasp.q_rad[-1])
+            k = free_prefix(w, arm, approach, [bodies.bin_id, body])
+            assert 0 < k < len(approach.times_s) - 1  # the start is in free space, the end is contact
+            assert clear_of(w, arm.body, [bodies.bin_id, body], FREE_CLEARANCE_M)
+            arm.set_q(approach.q_rad[k + 1])
+            assert not clear_of(w, arm.body, [bodies.bin_id, body], FREE_CLEARANCE_M)
+            arm.set_q(PARK_Q_RAD)
         rep = execute_pick(w, arm, PickMotions("suction", mot(plan.to_pregrasp), mot(plan.approach), mot(plan.lift),
                                                mot(plan.transfer)), body, [body], bodies.bin_id, spec, park_q=PARK_Q_RAD)
         gerr, aerr = grasp_errors(plan, T_est, T_true, from_part(1, m))
@@ -50,9 +61,11 @@ def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0)):
 
 
 def test_lone_suction_pick_succeeds():
-    rep, (ok, cause) = lone_pick("gearbox_housing")
+    rep, (ok, cause) = lone_pick("gearbox_housing", check_free_prefix=True)
     assert rep.grasp_state == "sealed" and rep.target_in_tray
     assert ok and cause == ""
+    # the approach ran kinematically until near contact, and the lift left the bin behind in physics
+    assert rep.approach_teleported_s > 0.2 and rep.lift_clear_after_s is not None
 
 
 def test_suction_pick_offset_onto_an_edge_fails_with_vacuum_leakage():
