@@ -19,7 +19,8 @@ from perception.camera import backproject_K
 from perception.mask_degrade import degrade_masks
 from perception.object_model import ObjectModel
 from perception.proposals import DetectorParams, Frame, Proposal, get_source, register_source
-from perception.registration import register
+from perception.registration import refine_from, register
+from perception.segment_memory import SegmentMemory
 from perception.template_match import TEMPLATE_GRID, match_template
 
 
@@ -29,10 +30,11 @@ def _fit_score(residual_m: float, n_points: int) -> float:
 
 
 def _segment_stream(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
-                    rng: np.random.Generator, estimate) -> Iterator[Proposal | None]:
+                    rng: np.random.Generator, estimate, memory: SegmentMemory | None = None) -> Iterator[Proposal | None]:
     """One proposal per degraded segment (None where it has too few points), the largest segment
     first when ``params.max_segments`` is set, in ground-truth order otherwise; lazily, so a caller
-    can stop after any number of segments."""
+    can stop after any number of segments. With a ``memory`` (registration only), an unchanged
+    segment is refined from its remembered pose."""
     segments = degrade_masks(frame.gt, frame.depth_m, params, rng)
     if params.max_segments > 0:
         segments = sorted(segments, key=lambda s: -int(s.mask.sum()))[: params.max_segments]
@@ -43,9 +45,29 @@ def _segment_stream(frame: Frame, models: dict[int, ObjectModel], params: Detect
             yield None
             continue
         obj = frame.gt[seg.gt_index].obj_id
-        T, residual = estimate(pts, models[obj], rng, frame)
+        T, residual = _estimate(estimate, pts, models[obj], rng, frame, obj, seg.mask, memory)
         yield Proposal(obj, T, _fit_score(residual, len(pts)), seg.gt_index, seg.mask, seg.leaked,
                        time.perf_counter() - t0)
+
+
+TRACKED_SCORE_RATIO = 1.5
+"""A pose refined from memory is kept when its fit score is at most this times the remembered one's
+(plus 0.5 mm); otherwise the segment is registered from scratch."""
+
+
+def _estimate(estimate, pts, model, rng, frame: Frame, obj: int, mask, memory: SegmentMemory | None):
+    if memory is None:
+        return estimate(pts, model, rng, frame)
+    hit = memory.recall(obj, mask, frame.depth_m)
+    if hit is not None:
+        T, residual = refine_from(pts, model, hit.T_cam_part, rng, frame.depth_m, frame.K)
+        if residual <= TRACKED_SCORE_RATIO * hit.residual_m + 5e-4:
+            memory.recalled += 1
+            memory.store(obj, mask, frame.depth_m, T, residual, replaces=hit)
+            return T, residual
+    T, residual = estimate(pts, model, rng, frame)
+    memory.store(obj, mask, frame.depth_m, T, residual, replaces=hit)
+    return T, residual
 
 
 def _best_first(props: list[Proposal], params: DetectorParams) -> list[Proposal]:
@@ -84,16 +106,18 @@ def template(frame: Frame, models: dict[int, ObjectModel], params: DetectorParam
 
 
 def proposal_rounds(source: str, frame: Frame, models: dict[int, ObjectModel], params: DetectorParams,
-                    rng: np.random.Generator, segment_counts: tuple[int, ...]) -> Iterator[list[Proposal]]:
+                    rng: np.random.Generator, segment_counts: tuple[int, ...],
+                    memory: SegmentMemory | None = None) -> Iterator[list[Proposal]]:
     """The proposals of ``source`` after estimating the largest ``segment_counts[0]`` segments, then
     ``segment_counts[1]``, ..., each round reusing the segments already estimated: round k equals one
-    call with ``max_segments = segment_counts[k]``. Ends early when the segments run out; a source
-    without segments gives one round."""
+    call with ``max_segments = segment_counts[k]`` (without a ``memory``). Ends early when the
+    segments run out; a source without segments gives one round. ``memory`` (the ``detector`` only)
+    carries registrations from one image of a pick session to the next."""
     if source not in SEGMENT_ESTIMATORS:
         yield get_source(source)(frame, models, params, rng)
         return
     stream = _segment_stream(frame, models, dataclasses.replace(params, max_segments=max(segment_counts)), rng,
-                             SEGMENT_ESTIMATORS[source])
+                             SEGMENT_ESTIMATORS[source], memory if source == "detector" else None)
     done, seen = [], 0
     for n in segment_counts:
         for p in itertools.islice(stream, n - seen):

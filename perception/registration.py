@@ -117,6 +117,30 @@ def _icp(seg: np.ndarray, tree_seg: cKDTree, model: ObjectModel, R, t, iteration
     return R, t, score
 
 
+def _prepared(segment_cam: np.ndarray, model: ObjectModel, rng: np.random.Generator, params: RegistrationParams):
+    """(model thinned to ``params.model_points``, segment subsampled to ``params.max_points``)."""
+    if len(model.points_m) > params.model_points:
+        keep = np.linspace(0, len(model.points_m) - 1, params.model_points).astype(int)
+        model = dataclasses.replace(model, points_m=model.points_m[keep], normals=model.normals[keep])
+    seg = segment_cam
+    if len(seg) > params.max_points:
+        seg = seg[rng.choice(len(seg), params.max_points, replace=False)]
+    return model, seg
+
+
+def refine_from(segment_cam: np.ndarray, model: ObjectModel, T_cam_part: np.ndarray, rng: np.random.Generator,
+                depth_m: np.ndarray | None = None, K: np.ndarray | None = None,
+                params: RegistrationParams = RegistrationParams()) -> tuple[np.ndarray, float]:
+    """(T_cam_part (4, 4), fit score m): only the fine ICP steps of :func:`register`, from a known
+    (4, 4) pose (a segment registered in an earlier image, see :mod:`perception.segment_memory`)."""
+    model, seg = _prepared(segment_cam, model, rng, params)
+    R, t, score = _icp(seg, cKDTree(seg), model, T_cam_part[:3, :3], T_cam_part[:3, 3], params.fine_iterations,
+                       params.trim, depth_m, K)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T, score
+
+
 def register(segment_cam: np.ndarray, model: ObjectModel, rng: np.random.Generator,
              depth_m: np.ndarray | None = None, K: np.ndarray | None = None,
              params: RegistrationParams = RegistrationParams()) -> tuple[np.ndarray, float]:
@@ -124,12 +148,7 @@ def register(segment_cam: np.ndarray, model: ObjectModel, rng: np.random.Generat
 
     With the frame's depth and K, hypotheses that the sensor saw through are penalised.
     """
-    if len(model.points_m) > params.model_points:
-        keep = np.linspace(0, len(model.points_m) - 1, params.model_points).astype(int)
-        model = dataclasses.replace(model, points_m=model.points_m[keep], normals=model.normals[keep])
-    seg = segment_cam
-    if len(seg) > params.max_points:
-        seg = seg[rng.choice(len(seg), params.max_points, replace=False)]
+    model, seg = _prepared(segment_cam, model, rng, params)
     tree_seg = cKDTree(seg)
     E_s = principal_frame(seg)
     E_m = principal_frame(model.points_m)

@@ -1,7 +1,9 @@
 """One scene picked until the bin is empty, no candidate passes, or too many failures in a row.
 
-Every pick re-images the bin (the arm parked out of the camera's view), proposes with the detector,
-refines with the chosen refiner, plans (grasps, FCL, IK, OMPL, ruckig) and executes in physics; the
+Every pick re-images the bin (the arm parked out of the camera's view), proposes with the detector
+(segments unchanged since the last image are refined from their remembered pose,
+:mod:`perception.segment_memory`), refines with the chosen refiner, plans (grasps, FCL, IK, OMPL,
+ruckig) and executes in physics; the
 judge names the outcome. The seed fixes the pile and, through per-pick streams, the sensor noise,
 the detector's segmentation failures and the planner's sampling.
 """
@@ -22,6 +24,7 @@ from cell.pick_execution import ACTIVE_RADIUS_M, Motion, PickMotions, T_world_bo
 from cell.se3 import inv_T, transform_points
 from perception.object_model import from_part
 from perception.proposal_sources import proposal_rounds
+from perception.segment_memory import SegmentMemory
 from perception.proposals import Frame, GTInstance
 from perception.sensor import MATERIAL_CODES, apply_sensor
 from perception.visibility import visible_fractions
@@ -131,6 +134,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
               "escaped": list(scene.pile.escaped)}
     failures, k = 0, 0
     avoid: dict[str, np.ndarray] = {}
+    memory = SegmentMemory()  # the detector refines what did not change since the last image
     try:
         while remaining and failures < MAX_CONSECUTIVE_FAILURES and (max_picks is None or k < max_picks):
             sensor_seq, det_seq, plan_seq = np.random.SeedSequence([seed, k]).spawn(3)
@@ -145,8 +149,9 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             sobs = observation_from_arrays(obs.depth_m.astype(float), K, obs.confidence, obs.rgb,
                                            inv_T(T_world_cam), spec.T_world_bin, (spec.inner_length_m, spec.inner_width_m, spec.depth_m))
             sec.update(propose=0.0, refine=0.0, plan=0.0)
+            recalled_before = memory.recalled
             rounds = proposal_rounds(s.detector.source, frame, objs, detector_params(s), np.random.default_rng(det_seq),
-                                     PICK_SEGMENTS)
+                                     PICK_SEGMENTS, memory)
             while True:
                 t0 = time.perf_counter()
                 more = next(rounds, None)
@@ -170,7 +175,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 if plan is not None:
                     break
             cand_rows = _candidate_rows(props, gts, objs, T0, T_ref, conf, checks)
-            record["frames"].append({"pick_index": k, "candidates": cand_rows})
+            record["frames"].append({"pick_index": k, "candidates": cand_rows,
+                                     "segments_refined_from_memory": memory.recalled - recalled_before})
             key = plan.key if plan is not None else (int(np.argmax(conf)) if len(conf) else -1)
             if key < 0:
                 break  # nothing detected at all: the scene ends without an attempt
@@ -204,6 +210,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             record["picks"].append(dataclasses.asdict(rec))
             if on_pick is not None:
                 on_pick(rec, plan, (clean.rgb, T0[key], T_ref[key], model) if keep_images else None)
+            if prop.mask is not None:
+                memory.forget(prop.mask)
             failures = 0 if ok else failures + 1
             if plan is not None and not ok:
                 avoid[plan.tool] = np.vstack([avoid.get(plan.tool, np.zeros((0, 3))), plan.T_world_tcp[None, :3, 3]])

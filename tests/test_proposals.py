@@ -164,3 +164,44 @@ def test_malformed_csv_is_rejected_naming_the_line(dataset, tmp_path, edit, word
     assert r.returncode == 2 and "Traceback" not in r.stderr
     for w in words:
         assert w in r.stderr
+
+
+def test_segment_memory_recalls_an_unchanged_segment_only():
+    from perception.segment_memory import SegmentMemory
+
+    depth = np.full((40, 60), 0.8)
+    mask = np.zeros(depth.shape, bool)
+    mask[10:30, 10:30] = True
+    mem = SegmentMemory()
+    mem.store(3, mask, depth, np.eye(4), 0.001)
+    eroded = np.zeros_like(mask)
+    eroded[12:28, 12:28] = True  # the same surface, segmented a little tighter (IoU 0.64)
+    assert mem.recall(3, eroded, depth + 0.0005) is not None
+    assert mem.recall(4, mask, depth) is None  # another part
+    assert mem.recall(3, mask, depth + 0.01) is None  # moved 1 cm along the ray
+    assert mem.recall(3, np.roll(mask, 15, axis=1), depth) is None  # somewhere else
+    mem.forget(eroded)
+    assert mem.recall(3, mask, depth) is None
+
+
+def test_an_unchanged_frame_is_refined_from_memory(dataset):
+    """The second look at the same image refines every registered segment from its remembered pose
+    and lands where the full search did."""
+    from cell import pose_metrics as pm
+    from perception.object_model import load_bop_models
+    from perception.proposal_sources import proposal_rounds
+    from perception.segment_memory import SegmentMemory
+
+    frame = load_frames(scene_dirs(dataset)[0])[0]
+    models = load_bop_models(dataset)
+    mem = SegmentMemory()
+    first = list(proposal_rounds("detector", frame, models, DetectorParams(), np.random.default_rng(5), (4,), mem))[-1]
+    assert mem.recalled == 0 and mem.stored == 4
+    again = list(proposal_rounds("detector", frame, models, DetectorParams(), np.random.default_rng(5), (4,), mem))[-1]
+    assert mem.recalled == 4
+    by_gt = {p.gt_index: p for p in first}
+    for p in again:
+        q = by_gt[p.gt_index]
+        m = models[p.obj_id]
+        assert pm.te(p.T_cam_part, q.T_cam_part, m.discrete, m.axis)[0] < 0.002
+        assert np.degrees(pm.re(p.T_cam_part, q.T_cam_part, m.discrete, m.axis)[0]) < 3.0
