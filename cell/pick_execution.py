@@ -6,8 +6,8 @@ the path to the pre-grasp, and the straight approach for as long as every link o
 belief); from there into contact, the grasp, the lift, the transfer while holding and the release
 are simulated step by step. Contacts of the arm with the bin and with other parts, the seal or
 finger gap, and any loss of the part are recorded. Parts far from the target are frozen during the
-grasp and lift, the parts near it as soon as the lifted part and the arm are clear of them, and the
-whole pile during the transfer and release (nothing touches it then), which keeps a dense pile's
+grasp and lift, the parts near it as they come to rest once the lifted part and the arm are clear of
+them, and the whole pile during the transfer and release (nothing touches it then), which keeps a dense pile's
 step cost down.
 A physics blow-up (non-finite state, a body moving faster than 10 m/s) ends the pick as a fault.
 """
@@ -31,6 +31,9 @@ ACTIVE_RADIUS_M = 0.10
 pile is frozen (static) meanwhile: a local disturbance does not reach across the bin in 2 s."""
 FREE_CLEARANCE_M = 0.015
 """Closer than this to a part or the bin, the arm's motion is simulated instead of teleported."""
+REST_SPEED_M_S = 0.005
+REST_SPIN_RAD_S = 0.05
+"""Below both, a part near the target counts as resting and may sleep once the arm is clear of it."""
 NEARBY_M = 0.30
 """Bodies whose centre is this close to the target are the ones a clearance query looks at."""
 
@@ -82,7 +85,8 @@ class ExecutionReport:
     approach_teleported_s: float = 0.0
     """How much of the approach (trajectory seconds) ran kinematically, clear of everything."""
     lift_clear_after_s: float | None = None
-    """Simulated seconds into the lift after which arm and part were clear of the pile (None: never)."""
+    """Simulated seconds into the lift after which arm and part were clear of the pile (None: never);
+    from then on the parts near the target sleep (are frozen) as they come to rest."""
     seconds: dict = dataclasses.field(default_factory=dict)
 
 
@@ -96,6 +100,12 @@ def _check_physics(world, bodies) -> str:
         if np.linalg.norm(lin) > MAX_SPEED_M_S:
             return f"body {b} moves at {np.linalg.norm(lin):.1f} m/s"
     return ""
+
+
+def at_rest(world, body: int) -> bool:
+    """The body moves slower than ``REST_SPEED_M_S`` and turns slower than ``REST_SPIN_RAD_S``."""
+    lin, ang = world.p.getBaseVelocity(body)
+    return np.linalg.norm(lin) < REST_SPEED_M_S and np.linalg.norm(ang) < REST_SPIN_RAD_S
 
 
 def clear_of(world, body: int, others, clearance_m: float) -> bool:
@@ -207,7 +217,7 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
 
         t0 = time.perf_counter()
         if not rep.fault:
-            lift_steps = [0]
+            lift_steps, asleep = [0], set()
 
             def on_lift():
                 grip_step()
@@ -217,12 +227,19 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
                 if b >= 0 and any(c[5][2] > spec.T_world_bin[2, 3] + 0.01 for c in p.getContactPoints(b, bin_body)):
                     rep.load_bin_contact = True
                 lift_steps[0] += 1
-                if lift_steps[0] % 5 == 0 and rep.lift_clear_after_s is None:
+                if lift_steps[0] % 5:
+                    return
+                if rep.lift_clear_after_s is None:
                     rest = [o for o in nearby if o != b]
                     if clear_of(world, arm.body, rest, FREE_CLEARANCE_M) and (b < 0 or clear_of(world, b, rest, FREE_CLEARANCE_M)):
-                        # nothing moving touches the parts near the target any more: they keep still
-                        lifted_clear.enter_context(world.frozen([o for o in near if o != b]))
                         rep.lift_clear_after_s = lift_steps[0] * world.settings.time_step_s
+                if rep.lift_clear_after_s is not None:
+                    # nothing the arm moves touches them any more: the parts near the target that
+                    # have come to rest sleep (static); those still moving are simulated on
+                    resting = [o for o in near if o != b and o not in asleep and at_rest(world, o)]
+                    if resting:
+                        lifted_clear.enter_context(world.frozen(resting))
+                        asleep.update(resting)
             follow(motions.lift, on_lift, from_here=True)
             rep.held_after_lift = held() >= 0 and rep.grasped_body >= 0
             if rep.grasped_body >= 0 and not rep.held_after_lift:
