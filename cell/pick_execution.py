@@ -6,9 +6,9 @@ the path to the pre-grasp, and the straight approach for as long as every link o
 belief); from there into contact, the grasp, the lift, the transfer while holding and the release
 are simulated step by step. Contacts of the arm with the bin and with other parts, the seal or
 finger gap, and any loss of the part are recorded. Parts far from the target are frozen during the
-grasp and lift, the parts near it as they come to rest once the lifted part and the arm are clear of
-them, and the whole pile during the transfer and release (nothing touches it then), which keeps a dense pile's
-step cost down.
+grasp and lift, the parts near it as they come to rest once the lifted part and the arm are clear
+of them, and the whole pile during the transfer and release (nothing touches it then), which
+keeps a dense pile's step cost down.
 A physics blow-up (non-finite state, a body moving faster than 10 m/s) ends the pick as a fault.
 """
 from __future__ import annotations

@@ -56,6 +56,8 @@ TRACKED_SCORE_RATIO = 1.5
 
 
 def _estimate(estimate, pts, model, rng, frame: Frame, obj: int, mask, memory: SegmentMemory | None):
+    """(T_cam_part, fit score m) of one segment ((N, 3) points, (H, W) mask): from ``memory`` when
+    it holds this segment unchanged and the refined fit holds up, else by ``estimate``."""
     if memory is None:
         return estimate(pts, model, rng, frame)
     hit = memory.recall(obj, mask, frame.depth_m)

@@ -19,6 +19,12 @@ import dataclasses
 import numpy as np
 
 
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two (H, W) bool masks (0 when both are empty)."""
+    n = int((a & b).sum())
+    return n / max(1, int(a.sum()) + int(b.sum()) - n)
+
+
 @dataclasses.dataclass(frozen=True)
 class Remembered:
     obj_id: int
@@ -43,17 +49,12 @@ class SegmentMemory:
 
     def recall(self, obj_id: int, mask: np.ndarray, depth_m: np.ndarray) -> Remembered | None:
         """The remembered registration of this segment ((H, W) mask of ``depth_m``), or None."""
-        area = int(mask.sum())
         for r in self._entries:
-            if r.obj_id != obj_id:
-                continue
-            inter = mask & r.mask
-            n = int(inter.sum())
-            if n < self.iou_min * (area + int(r.mask.sum()) - n):
+            if r.obj_id != obj_id or iou(mask, r.mask) < self.iou_min:
                 continue
             old = np.zeros(mask.shape)
             old[r.mask] = r.depth_m
-            both = inter & (depth_m > 0) & (old > 0)
+            both = mask & r.mask & (depth_m > 0) & (old > 0)
             if both.any() and np.median(np.abs(depth_m[both] - old[both])) <= self.depth_tol_m:
                 return r
         return None
@@ -66,11 +67,8 @@ class SegmentMemory:
     def store(self, obj_id: int, mask: np.ndarray, depth_m: np.ndarray, T_cam_part: np.ndarray, residual_m: float,
               replaces: Remembered | None = None) -> None:
         """Remember a registration (in place of ``replaces``, the entry it was refined from)."""
-        def iou(r):
-            n = int((mask & r.mask).sum())
-            return n / max(1, int(mask.sum()) + int(r.mask.sum()) - n)
-
         # what this segment supersedes: the entry it was refined from, or older ones of the same surface
-        self._entries = [r for r in self._entries if r is not replaces and not (r.obj_id == obj_id and iou(r) >= 0.5)]
+        self._entries = [r for r in self._entries
+                         if r is not replaces and not (r.obj_id == obj_id and iou(mask, r.mask) >= 0.5)]
         self._entries.append(Remembered(obj_id, mask.copy(), depth_m[mask].copy(), np.array(T_cam_part), residual_m))
         self.stored += 1
