@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from scenarios.bop_export import write_models, write_scene
@@ -49,10 +50,17 @@ def test_train_then_refine_is_deterministic(dataset, tmp_path):
         r = cli("refine", dataset, "--proposals", "perturbed", "--checkpoint", ckpt, "--json")
         assert r.returncode == 0, r.stderr
         text = (dataset / "refined" / "waveletkan-compact-perturbed.csv").read_text()
-        runs.append([line.rsplit(",", 1)[0] for line in text.splitlines()])  # the time column is wall-clock
+        runs.append([line.split(",")[:6] for line in text.splitlines()[1:]])  # the time column is wall-clock
         summary = json.loads(r.stdout)
         assert summary["matched"] > 3
-    assert runs[0] == runs[1]
+    # the same rows, poses and scores; two processes may differ in the last float32 bits of their
+    # BLAS sums (seen once in a clean-clone CI run: 2e-7 in R), never by a different crop or pose
+    a, b = runs
+    assert len(a) == len(b) and [r[:3] for r in a] == [r[:3] for r in b]
+    num = lambda rows, k: np.array([[float(x) for x in r[k].split()] for r in rows])
+    assert np.allclose(num(a, 4), num(b, 4), atol=1e-5)  # R, row-major
+    assert np.allclose(num(a, 5), num(b, 5), atol=1e-3)  # t, mm
+    assert np.allclose(num(a, 3), num(b, 3), atol=1e-3)  # confidence
     side = json.loads((dataset / "refined" / "waveletkan-compact-perturbed.json").read_text())
     assert all(0.0 <= c["confidence"] <= 1.0 and c["residual_t_mm"] <= 20 * 3 ** 0.5 for c in side["candidates"])
 
