@@ -61,14 +61,13 @@ def _estimate(estimate, pts, model, rng, frame: Frame, obj: int, mask, memory: S
     if memory is None:
         return estimate(pts, model, rng, frame)
     hit = memory.recall(obj, mask, frame.depth_m)
-    if hit is not None:
+    tracked = hit is not None
+    if tracked:
         T, residual = refine_from(pts, model, hit.T_cam_part, rng, frame.depth_m, frame.K)
-        if residual <= TRACKED_SCORE_RATIO * hit.residual_m + 5e-4:
-            memory.recalled += 1
-            memory.store(obj, mask, frame.depth_m, T, residual, replaces=hit)
-            return T, residual
-    T, residual = estimate(pts, model, rng, frame)
-    memory.store(obj, mask, frame.depth_m, T, residual, replaces=hit)
+        tracked = residual <= TRACKED_SCORE_RATIO * hit.residual_m + 5e-4
+    if not tracked:
+        T, residual = estimate(pts, model, rng, frame)
+    memory.store(obj, mask, frame.depth_m, T, residual, replaces=hit, recalled=tracked)
     return T, residual
 
 

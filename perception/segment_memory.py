@@ -65,8 +65,10 @@ class SegmentMemory:
         self._entries = [r for r in self._entries if not (r.mask & mask).any()]
 
     def store(self, obj_id: int, mask: np.ndarray, depth_m: np.ndarray, T_cam_part: np.ndarray, residual_m: float,
-              replaces: Remembered | None = None) -> None:
-        """Remember a registration (in place of ``replaces``, the entry it was refined from)."""
+              replaces: Remembered | None = None, recalled: bool = False) -> None:
+        """Remember a registration (in place of ``replaces``, the entry it was found from);
+        ``recalled``: it was refined from memory, not registered from scratch."""
+        self.recalled += int(recalled)
         # what this segment supersedes: the entry it was refined from, or older ones of the same surface
         self._entries = [r for r in self._entries
                          if r is not replaces and not (r.obj_id == obj_id and iou(mask, r.mask) >= 0.5)]
