@@ -49,9 +49,10 @@ def crop_points(points_cam: torch.Tensor, T_cam_part: torch.Tensor, half_extent_
     index = torch.zeros(B, k, dtype=torch.long)
     valid = torch.zeros(B, k, dtype=torch.bool)
     pts = torch.zeros(B, k, 3, dtype=points_cam.dtype)
+    R, t = T_cam_part[:, :3, :3], T_cam_part[:, :3, 3]
     for b, cand in enumerate(near):
-        cand = torch.as_tensor(np.asarray(cand, dtype=np.int64))
-        local = to_local(points_cam[cand], T_cam_part[b:b + 1])[0]
+        cand = torch.from_numpy(np.asarray(cand, dtype=np.int64))
+        local = (points_cam[cand] - t[b]) @ R[b]  # R^T (p - t) for row vectors: to_local, one matrix product
         inside = (local.abs() <= box[b]).all(dim=-1)
         sel, loc = cand[inside], local[inside]
         if len(sel) > k:

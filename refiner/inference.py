@@ -60,7 +60,7 @@ def refine_scene(net, obs: SceneObservation, T0_cam: np.ndarray, models: list, p
     T, first, conf = T0, None, None
     for k in range(passes + 1):
         t = time.perf_counter()
-        inputs, context = candidate_batch(obs, T.double().numpy(), models, seed=seed)
+        inputs, context = candidate_batch(obs, T.double().numpy(), models, seed=seed, with_context=k < passes)
         sec["crop"] += time.perf_counter() - t
         t = time.perf_counter()
         feats = net.features(inputs, context)

@@ -75,12 +75,14 @@ def _model_arrays(m, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: int = 128, q: int = 128,
-                    seed: int = 0) -> tuple[CandidateInputs, torch.Tensor]:
-    """(CandidateInputs, context (B, CONTEXT_FEATURES)) for candidates (B, 4, 4) of ``models`` (B list)."""
+                    seed: int = 0, with_context: bool = True) -> tuple[CandidateInputs, torch.Tensor]:
+    """(CandidateInputs, context (B, CONTEXT_FEATURES)) for candidates (B, 4, 4) of ``models`` (B list);
+    ``with_context=False`` leaves the context zero (for a pass that needs only the correspondences)."""
     gen = torch.Generator().manual_seed(seed)
     T = torch.as_tensor(T_cam_part, dtype=torch.float32)
     pts = torch.as_tensor(obs.points_cam, dtype=torch.float32)
-    per_model = {id(m): _model_arrays(m, q) for m in models}  # (half extents, Q points, Q normals)
+    distinct = {id(m): m for m in models}
+    per_model = {i: _model_arrays(m, q) for i, m in distinct.items()}  # (half extents, Q points, Q normals)
     half = torch.tensor(np.array([per_model[id(m)][0] for m in models]), dtype=torch.float32)
     crops = crop_points(pts, T, half, k, generator=gen, tree=obs.tree_cam)
     R = T[:, :3, :3]
@@ -97,4 +99,6 @@ def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: in
         model_points=torch.tensor(np.array(mq), dtype=torch.float32),
         model_normals=torch.tensor(np.array(mn), dtype=torch.float32),
         radius_m=torch.tensor([m.diameter_m / 2 for m in models], dtype=torch.float32), camera_local=cam_local)
+    if not with_context:
+        return inputs, torch.zeros(len(models), CONTEXT_FEATURES)
     return inputs, torch.from_numpy(bin_context(obs, np.asarray(T_cam_part)))
