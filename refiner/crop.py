@@ -28,7 +28,7 @@ class Crops:
 def to_local(points_cam: torch.Tensor, T_cam_part: torch.Tensor) -> torch.Tensor:
     """(B, N, 3) points expressed in each candidate frame: R^T (p - t)."""
     R, t = T_cam_part[:, :3, :3], T_cam_part[:, :3, 3]
-    return torch.einsum("bji,bnj->bni", R, points_cam[None] - t[:, None])
+    return (points_cam[None] - t[:, None]) @ R  # row vectors: (p - t) R = (R^T (p - t))^T
 
 
 def crop_points(points_cam: torch.Tensor, T_cam_part: torch.Tensor, half_extent_m: torch.Tensor, k: int,
@@ -49,10 +49,9 @@ def crop_points(points_cam: torch.Tensor, T_cam_part: torch.Tensor, half_extent_
     index = torch.zeros(B, k, dtype=torch.long)
     valid = torch.zeros(B, k, dtype=torch.bool)
     pts = torch.zeros(B, k, 3, dtype=points_cam.dtype)
-    R, t = T_cam_part[:, :3, :3], T_cam_part[:, :3, 3]
     for b, cand in enumerate(near):
         cand = torch.from_numpy(np.asarray(cand, dtype=np.int64))
-        local = (points_cam[cand] - t[b]) @ R[b]  # R^T (p - t) for row vectors: to_local, one matrix product
+        local = to_local(points_cam[cand], T_cam_part[b:b + 1])[0]
         inside = (local.abs() <= box[b]).all(dim=-1)
         sel, loc = cand[inside], local[inside]
         if len(sel) > k:
