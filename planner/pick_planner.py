@@ -39,7 +39,16 @@ class PlanParams:
     """The lift ends this far above the bin rim plus the part's diameter."""
     max_tilt_deg: float = 45.0
     """Largest angle between the approach axis and straight down."""
+    jaw_tilts_deg: tuple = (0.0, 25.0, -25.0)
+    """A jaw grasp is tried approaching as near vertical as its closing axis allows and tilted by
+    these angles about that axis (see planner.grasps.jaw_approaches)."""
     grasps_per_candidate: int = 12
+    wide_max_tilt_deg: float = 60.0
+    wide_jaw_tilts_deg: tuple = (0.0, 25.0, -25.0, 45.0, -45.0, 60.0, -60.0)
+    wide_grasps_per_candidate: int = 36
+    """When no grasp of the usual screening gives a plan on any candidate, the pick session screens
+    them once more with these wider limits (more grasps, steeper approaches: a part against a wall or
+    in a corner is often reachable only tilted away from it); tool poses already tried are skipped."""
     candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 4
@@ -88,6 +97,8 @@ class GraspCheck:
     plan)."""
     clearance_m: float = float("nan")
     score: float = float("nan")
+    T_world_tcp: np.ndarray | None = None
+    """The screened tool pose (before a jaw's back-off)."""
 
 
 @dataclasses.dataclass
@@ -122,15 +133,23 @@ def _yaw_to_world_x(T_world_tcp: np.ndarray) -> np.ndarray:
     return T_world_tcp @ make_T(rot_z(a))
 
 
-def _distinct(placed: list[tuple], min_dist_m: float = 0.003, min_cos: float = 0.98) -> list[tuple]:
+def _distinct(placed: list[tuple], min_dist_m: float = 0.003, min_cos: float = 0.98,
+              seen: list | None = None) -> list[tuple]:
     """``placed`` (best first; world TCP pose last) without near-duplicate tool poses: within
-    ``min_dist_m`` and with approach and closing axes (either sign) within ``arccos(min_cos)``."""
+    ``min_dist_m`` and with approach and closing axes (either sign) within ``arccos(min_cos)`` of a
+    kept one or of one of the poses ``seen`` (4, 4) before."""
     kept: list[tuple] = []
+    ref = [np.asarray(T) for T in seen or ()]  # poses a new one is compared with: seen, then kept
     for item in placed:
         T = item[-1]
-        if not any(np.linalg.norm(T[:3, 3] - K[:3, 3]) < min_dist_m and T[:3, 2] @ K[:3, 2] > min_cos
-                   and abs(T[:3, 1] @ K[:3, 1]) > min_cos for *_, K in kept):
-            kept.append(item)
+        if ref:
+            K = np.stack(ref)
+            close = np.linalg.norm(K[:, :3, 3] - T[:3, 3], axis=1) < min_dist_m
+            same = close & (K[:, :3, 2] @ T[:3, 2] > min_cos) & (np.abs(K[:, :3, 1] @ T[:3, 1]) > min_cos)
+            if same.any():
+                continue
+        kept.append(item)
+        ref.append(T)
     return kept
 
 
@@ -162,26 +181,30 @@ class PickPlanner:
 
     # -- screening ------------------------------------------------------------------------------
     def screen(self, cand: PlanCandidate, tool: str, scene: CollisionScene, obstacles,
-               avoid_m: np.ndarray | None = None) -> list[tuple]:
+               avoid_m: np.ndarray | None = None, wide: bool = False, skip: list | None = None) -> list[tuple]:
         """[(score, GraspCheck, T_world_tcp, grasp, opening)] for the candidate's grasps with ``tool``;
-        grasps within ``AVOID_RADIUS_M`` of an ``avoid_m`` (K, 3) world point are skipped."""
+        grasps within ``AVOID_RADIUS_M`` of an ``avoid_m`` (K, 3) world point are skipped, and so are
+        tool poses that duplicate one in ``skip`` (world TCP poses screened before). ``wide`` uses the
+        wider limits of the fallback screening (see :class:`PlanParams`)."""
         P, robot = self.params, self.robot(tool)
         target = scene.target_manager(cand.key)
-        out, cos_tilt = [], np.cos(np.radians(P.max_tilt_deg))
+        max_tilt, tilts, limit = ((P.wide_max_tilt_deg, P.wide_jaw_tilts_deg, P.wide_grasps_per_candidate) if wide
+                                  else (P.max_tilt_deg, P.jaw_tilts_deg, P.grasps_per_candidate))
+        out, cos_tilt = [], np.cos(np.radians(max_tilt))
         grasps = turned_by_symmetry(part_grasps(cand.model, tool, self.geometry), cand.model, cand.T_world_part[:3, :3])
         placed = []
         for i, g in enumerate(grasps):
             T0 = cand.T_world_part @ g.T_part_tcp
             if avoid_m is not None and len(avoid_m) and np.min(np.linalg.norm(avoid_m - T0[:3, 3], axis=1)) < AVOID_RADIUS_M:
                 continue
-            for T in ([_yaw_to_world_x(T0)] if tool == "suction" else jaw_approaches(T0)):
+            for T in ([_yaw_to_world_x(T0)] if tool == "suction" else jaw_approaches(T0, tilts)):
                 if -T[2, 2] >= cos_tilt:
                     placed.append((g.quality * (-T[2, 2]), i, g, T))
         placed.sort(key=lambda x: -x[0])
-        for _, i, g, T in _distinct(placed)[: P.grasps_per_candidate]:
+        for _, i, g, T in _distinct(placed, seen=skip)[:limit]:
             opening = min(g.width_m + 0.02, self.geometry.max_opening_m) if tool == "jaw" else 0.0
             robot.set_opening(opening)
-            check = GraspCheck(cand.key, tool, i, False, "screened")
+            check = GraspCheck(cand.key, tool, i, False, "screened", T_world_tcp=T)
             free = False
             for back in ((0.002,) if tool == "suction" else P.jaw_backoffs_m):
                 robot.place_tool(_along_z(T, -back))
@@ -296,17 +319,21 @@ class PickPlanner:
                         float("nan"), timings), "ok"
 
     def plan(self, candidates: list[PlanCandidate], scene: CollisionScene, tools: tuple[str, ...],
-             q_start: np.ndarray, seed: int = 0, avoid: dict | None = None) -> tuple[PickPlan | None, list[GraspCheck]]:
+             q_start: np.ndarray, seed: int = 0, avoid: dict | None = None, wide: bool = False,
+             tried: list[GraspCheck] | None = None) -> tuple[PickPlan | None, list[GraspCheck]]:
         """The best executable pick over candidates and tools, and every grasp check made.
 
         ``avoid`` maps a tool to (K, 3) world points of grasps that failed before (a cell does not
-        retry the same grasp on a part that did not move)."""
+        retry the same grasp on a part that did not move). ``wide`` screens with the fallback's wider
+        limits (see :class:`PlanParams`), skipping the tool poses of the checks ``tried`` already."""
         P = self.params
         ranked, checks = [], []
         for cand in sorted(candidates, key=lambda c: -c.confidence)[: P.candidates]:
             obstacles = scene.obstacles(exclude_key=cand.key)
             for tool in tools:
-                for score, check, T, g, opening in self.screen(cand, tool, scene, obstacles, (avoid or {}).get(tool)):
+                skip = [c.T_world_tcp for c in tried or () if c.key == cand.key and c.tool == tool]
+                for score, check, T, g, opening in self.screen(cand, tool, scene, obstacles, (avoid or {}).get(tool),
+                                                               wide, skip):
                     checks.append(check)
                     if check.ok:
                         ranked.append((score, len(ranked), cand, tool, T, g, opening, check, obstacles))

@@ -174,9 +174,18 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 sec["plan"] += time.perf_counter() - t0
                 if plan is not None:
                     break
+            wide = plan is None and bool(props)
+            if wide:  # nothing passed on any segment: once more with the wider limits
+                t0 = time.perf_counter()
+                plan, wide_checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
+                                                 seed=int(plan_seq.generate_state(1)[0]), avoid=avoid, wide=True,
+                                                 tried=checks)
+                checks = checks + wide_checks
+                sec["plan"] += time.perf_counter() - t0
             cand_rows = _candidate_rows(props, gts, objs, T0, T_ref, conf, checks)
             record["frames"].append({"pick_index": k, "candidates": cand_rows,
-                                     "segments_refined_from_memory": memory.recalled - recalled_before})
+                                     "segments_refined_from_memory": memory.recalled - recalled_before,
+                                     "wide_screening": wide})
             key = plan.key if plan is not None else (int(np.argmax(conf)) if len(conf) else -1)
             if key < 0:
                 break  # nothing detected at all: the scene ends without an attempt

@@ -194,3 +194,25 @@ def test_cloud_points_in_the_target_segment_are_its_own_and_a_close_neighbour_is
     assert np.all(owned[:, 0] < 0.42) and np.all(with_segments.voxels_m[with_segments.voxel_owner == -1][:, 0] > 0.42)
     by_distance = CollisionScene(spec, [EstimatedPart(0, m, T)], cloud)  # no segments: both are within 9 mm
     assert set(by_distance.voxel_owner.tolist()) == {0}
+
+
+def test_a_part_against_a_wall_is_planned_by_the_wider_fallback_screening():
+    from scenarios.pick_session import PARK_Q_RAD
+    spec = BinSpec()
+    m = plain_box((60, 20, 20))
+    T = spec.T_world_bin @ make_T(t=[0.0, -(spec.inner_width_m / 2 - 0.004 - 0.010), 0.010])  # 4 mm from the wall
+    planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
+    try:
+        scene = CollisionScene(spec, [EstimatedPart(0, m, T)])
+        cand = PlanCandidate(0, m, T, 1.0)
+        plan, checks = planner.plan([cand], scene, ("jaw",), PARK_Q_RAD)
+        assert plan is None and checks and not any(c.ok for c in checks)
+        wide, wide_checks = planner.plan([cand], scene, ("jaw",), PARK_Q_RAD, wide=True, tried=checks)
+    finally:
+        planner.close()
+    assert wide is not None and len(wide_checks) > len(checks)
+    for c in wide_checks:  # the tool poses screened before are not screened again
+        for old in checks:
+            same = np.linalg.norm(c.T_world_tcp[:3, 3] - old.T_world_tcp[:3, 3]) < 0.003 and \
+                c.T_world_tcp[:3, 2] @ old.T_world_tcp[:3, 2] > 0.98 and abs(c.T_world_tcp[:3, 1] @ old.T_world_tcp[:3, 1]) > 0.98
+            assert not same
