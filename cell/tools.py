@@ -124,6 +124,14 @@ class JawParams:
     grip_force_n: float = 40.0
     """Force per finger when closing."""
     finger_speed_m_s: float = 0.08
+    """Opening and free finger motion."""
+    squeeze_speed_m_s: float = 0.02
+    """Closing onto the part. At 0.08 m/s the 40 N fingers pushed through the 3 mm walls of a round
+    cap in the contact solver (closed to 33 mm on its 48 mm diameter, and it fell out in the lift);
+    at 0.02 m/s they stop at its surface, as a real gripper's slow force-controlled grip does."""
+    settle_s: float = 0.15
+    """Squeezing on after the fingers could have met, before the grip counts as closed (the fingers
+    move at the finger speed until one touches something)."""
 
 
 class ParallelJaw:
@@ -139,11 +147,11 @@ class ParallelJaw:
         p = self.arm.world.p
         return float(sum(p.getJointState(self.arm.body, j)[0] for j in self.arm.finger_joints))
 
-    def _drive(self, target_each_m: float, force_n: float) -> None:
+    def _drive(self, target_each_m: float, force_n: float, speed_m_s: float | None = None) -> None:
         p = self.arm.world.p
         for j in self.arm.finger_joints:
             p.setJointMotorControl2(self.arm.body, j, p.POSITION_CONTROL, targetPosition=target_each_m,
-                                    force=force_n, maxVelocity=self.params.finger_speed_m_s)
+                                    force=force_n, maxVelocity=speed_m_s or self.params.finger_speed_m_s)
 
     def set_opening(self, opening_m: float) -> None:
         """Teleport the fingers to a gap (no physics), and hold it."""
@@ -157,12 +165,21 @@ class ParallelJaw:
         self._drive(g / 2, 200.0)
         self.arm.world.step(int(duration_s / self.arm.world.settings.time_step_s))
 
-    def close(self, duration_s: float = 0.6) -> float:
-        """Close with the grip force until the fingers stop; returns the final opening (m)."""
-        self._drive(0.0, self.params.grip_force_n)
-        self.arm.world.step(int(duration_s / self.arm.world.settings.time_step_s))
+    def close(self, timeout_s: float = 1.5) -> float:
+        """Close with the grip force: at the finger speed until a finger touches something, then at
+        the squeeze speed for as long as the fingers could still need to meet, and ``settle_s``
+        more; returns the final opening (m)."""
+        P, world = self.params, self.arm.world
+        p, dt = world.p, world.settings.time_step_s
+        self._drive(0.0, P.grip_force_n)
+        for _ in range(int(timeout_s / dt)):
+            world.step(1)
+            if self.opening_m() < 1e-3 or any(p.getContactPoints(self.arm.body, linkIndexA=j) for j in self.arm.finger_joints):
+                break
+        self._drive(0.0, P.grip_force_n, P.squeeze_speed_m_s)
+        world.step(int(np.ceil((self.opening_m() / 2 / P.squeeze_speed_m_s + P.settle_s) / dt)))
         return self.opening_m()
 
     def hold(self) -> None:
         """Keep squeezing (call before moving while holding)."""
-        self._drive(0.0, self.params.grip_force_n)
+        self._drive(0.0, self.params.grip_force_n, self.params.squeeze_speed_m_s)

@@ -5,7 +5,7 @@ from cell.arm import Arm
 from cell.clutter import settle
 from cell.part_body import spawn_part
 from cell.part_catalog import get_part
-from cell.se3 import make_T, rot_x
+from cell.se3 import make_T, rot_x, rot_y
 from cell.tools import ParallelJaw, SuctionCup
 
 
@@ -96,3 +96,22 @@ def test_trajectory_following_tracks_within_tolerance(world):
     tr = arm.follow(t, q, qd)
     assert tr.max_joint_error_rad < np.radians(1.0)
     assert tr.final_joint_error_rad < np.radians(0.1)
+
+
+def test_jaw_stops_at_a_thin_walled_cap_and_lifts_it(floor_world):
+    # a round cap (3 mm walls) standing on its rim, gripped across its 48 mm diameter: closing fast,
+    # the 40 N fingers pushed through the walls in the contact solver (33 mm) and the cap fell out
+    m = get_part("round_cap")
+    body = spawn_part(floor_world, m, make_T(rot_y(np.pi / 2), [0.40, 0.0, m.extents_m[0] / 2 + 0.002]))
+    settle(floor_world, [body])
+    centre = np.array(floor_world.p.getBasePositionAndOrientation(body)[0])
+    arm = Arm(floor_world, "jaw")
+    jaw = ParallelJaw(arm)
+    jaw.set_opening(0.068)
+    arm.set_q(arm.solve_ik(down(centre + [0.0, 0.0, 0.08])))
+    arm.move_linear(down(centre), speed_m_s=0.05)
+    gap = jaw.close()
+    assert gap == pytest.approx(m.extents_m[0], abs=0.003)
+    z0 = z_of(floor_world, body)
+    arm.move_linear(down(centre + [0.0, 0.0, 0.2]), speed_m_s=0.2, on_step=jaw.hold)
+    assert z_of(floor_world, body) - z0 > 0.18
