@@ -124,6 +124,7 @@ def test_pick_session_records_every_pick_with_one_known_cause(sparse_picks):
     assert 0.1 < rec["picks"][0]["occupancy"] < 0.5  # sparse: 12 parts cover about a fifth of the floor
     for f in rec["frames"]:
         assert f["candidates"] and all({"coarse", "refined", "checks"} <= set(c) for c in f["candidates"])
+        assert f["wide_screening"] is False  # both picks planned with the usual screening
     json.dumps(rec)
 
 
