@@ -188,9 +188,10 @@ def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeomet
     return grasps
 
 
-def jaw_approaches(T_world_tcp: np.ndarray, offsets_deg=(0.0, 25.0, -25.0)) -> list[np.ndarray]:
+def jaw_approaches(T_world_tcp: np.ndarray, offsets_deg) -> list[np.ndarray]:
     """A jaw grasp turned about its closing axis (y) so that it approaches as close to straight down
-    as the axis allows, and turned by ``offsets_deg`` from there; [] if the closing axis is vertical."""
+    as the axis allows, and turned by ``offsets_deg`` (degrees; the planner passes
+    ``PlanParams.jaw_tilts_deg`` or its wide set) from there; [] if the closing axis is vertical."""
     y = T_world_tcp[:3, 1]
     z = np.array([0.0, 0.0, -1.0]) + y[2] * y  # world down, minus its component along y
     if np.linalg.norm(z) < 0.2:

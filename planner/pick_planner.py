@@ -138,18 +138,21 @@ def _distinct(placed: list[tuple], min_dist_m: float = 0.003, min_cos: float = 0
     """``placed`` (best first; world TCP pose last) without near-duplicate tool poses: within
     ``min_dist_m`` and with approach and closing axes (either sign) within ``arccos(min_cos)`` of a
     kept one or of one of the poses ``seen`` (4, 4) before."""
+    before = [np.asarray(T) for T in seen or ()]
+    ref = np.empty((len(before) + len(placed), 4, 4))  # poses a new one is compared with: seen, then kept
+    n = len(before)
+    if n:
+        ref[:n] = before
     kept: list[tuple] = []
-    ref = [np.asarray(T) for T in seen or ()]  # poses a new one is compared with: seen, then kept
     for item in placed:
         T = item[-1]
-        if ref:
-            K = np.stack(ref)
-            close = np.linalg.norm(K[:, :3, 3] - T[:3, 3], axis=1) < min_dist_m
-            same = close & (K[:, :3, 2] @ T[:3, 2] > min_cos) & (np.abs(K[:, :3, 1] @ T[:3, 1]) > min_cos)
-            if same.any():
-                continue
-        kept.append(item)
-        ref.append(T)
+        K = ref[:n]
+        same = ((np.linalg.norm(K[:, :3, 3] - T[:3, 3], axis=1) < min_dist_m) & (K[:, :3, 2] @ T[:3, 2] > min_cos)
+                & (np.abs(K[:, :3, 1] @ T[:3, 1]) > min_cos))
+        if not same.any():
+            kept.append(item)
+            ref[n] = T
+            n += 1
     return kept
 
 

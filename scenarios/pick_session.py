@@ -138,6 +138,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     try:
         while remaining and failures < MAX_CONSECUTIVE_FAILURES and (max_picks is None or k < max_picks):
             sensor_seq, det_seq, plan_seq = np.random.SeedSequence([seed, k]).spawn(3)
+            plan_seed = int(plan_seq.generate_state(1)[0])
             sec = {}
             t0 = time.perf_counter()
             clean = scene.camera.render()
@@ -170,7 +171,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                                         _segment_of_points(props, sobs.pixels))
                 cands = [PlanCandidate(i, e.model, e.T_world_part, float(conf[i])) for i, e in enumerate(est)]
                 plan, checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
-                                            seed=int(plan_seq.generate_state(1)[0]), avoid=avoid)
+                                            seed=plan_seed, avoid=avoid)
                 sec["plan"] += time.perf_counter() - t0
                 if plan is not None:
                     break
@@ -178,7 +179,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             if wide:  # nothing passed on any segment: once more with the wider limits
                 t0 = time.perf_counter()
                 plan, wide_checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
-                                                 seed=int(plan_seq.generate_state(1)[0]), avoid=avoid, wide=True,
+                                                 seed=plan_seed, avoid=avoid, wide=True,
                                                  tried=checks)
                 checks = checks + wide_checks
                 sec["plan"] += time.perf_counter() - t0

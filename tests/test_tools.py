@@ -99,8 +99,9 @@ def test_trajectory_following_tracks_within_tolerance(world):
 
 
 def test_jaw_stops_at_a_thin_walled_cap_and_lifts_it(floor_world):
-    # a round cap (3 mm walls) standing on its rim, gripped across its 48 mm diameter: closing fast,
-    # the 40 N fingers pushed through the walls in the contact solver (33 mm) and the cap fell out
+    # a round cap (3 mm walls) standing on its rim, gripped across its 48 mm diameter: closing at
+    # full finger speed, the 40 N fingers pushed through the walls in the contact solver (here to a
+    # 40 mm gap)
     m = get_part("round_cap")
     body = spawn_part(floor_world, m, make_T(rot_y(np.pi / 2), [0.40, 0.0, m.extents_m[0] / 2 + 0.002]))
     settle(floor_world, [body])
