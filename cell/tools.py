@@ -130,8 +130,12 @@ class JawParams:
     cap in the contact solver (closed to 33 mm on its 48 mm diameter, and it fell out in the lift);
     at 0.02 m/s they stop at its surface, as a real gripper's slow force-controlled grip does."""
     settle_s: float = 0.15
-    """Squeezing on after the fingers could have met, before the grip counts as closed (the fingers
-    move at the finger speed until one touches something)."""
+    """Squeezing on after the fingers stalled on the part, before the grip counts as closed."""
+    stall_window_s: float = 0.05
+    stall_m: float = 0.0002
+    """The fingers have stalled when both touch something and the gap closed by less than
+    ``stall_m`` over the last ``stall_window_s`` (a tenth of what they travel free at the squeeze
+    speed); a grip that never stalls squeezes for as long as the fingers could still need to meet."""
 
 
 class ParallelJaw:
@@ -167,17 +171,26 @@ class ParallelJaw:
 
     def close(self, timeout_s: float = 1.5) -> float:
         """Close with the grip force: at the finger speed until a finger touches something, then at
-        the squeeze speed for as long as the fingers could still need to meet, and ``settle_s``
-        more; returns the final opening (m)."""
+        the squeeze speed until both fingers stall on the part (or for as long as they could still
+        need to meet), and ``settle_s`` more; returns the final opening (m)."""
         P, world = self.params, self.arm.world
         p, dt = world.p, world.settings.time_step_s
+        fingers = self.arm.finger_joints
         self._drive(0.0, P.grip_force_n)
         for _ in range(int(timeout_s / dt)):
             world.step(1)
-            if self.opening_m() < 1e-3 or any(p.getContactPoints(self.arm.body, linkIndexA=j) for j in self.arm.finger_joints):
+            if self.opening_m() < 1e-3 or any(p.getContactPoints(self.arm.body, linkIndexA=j) for j in fingers):
                 break
         self._drive(0.0, P.grip_force_n, P.squeeze_speed_m_s)
-        world.step(int(np.ceil((self.opening_m() / 2 / P.squeeze_speed_m_s + P.settle_s) / dt)))
+        window = max(1, int(round(P.stall_window_s / dt)))
+        gaps = [self.opening_m()]
+        for _ in range(int(np.ceil(gaps[0] / 2 / P.squeeze_speed_m_s / dt))):
+            world.step(1)
+            gaps.append(self.opening_m())
+            if len(gaps) > window and gaps[-window - 1] - gaps[-1] < P.stall_m and \
+                    all(p.getContactPoints(self.arm.body, linkIndexA=j) for j in fingers):
+                break
+        world.step(int(np.ceil(P.settle_s / dt)))
         return self.opening_m()
 
     def hold(self) -> None:

@@ -105,15 +105,18 @@ class CollisionScene:
         cells, idx = np.unique(np.floor(pts / VOXEL_M).astype(int), axis=0, return_index=True)
         return (cells + 0.5) * VOXEL_M, near[idx]
 
-    def obstacles(self, exclude_key: int | None = None, include_parts: bool = True) -> fcl.DynamicAABBTreeCollisionManager:
-        """A manager of every obstacle except part ``exclude_key`` and the voxels it explains."""
-        key = ("obstacles", exclude_key, include_parts)
+    def obstacles(self, exclude_key: int | None = None, include_parts: bool = True,
+                  include_static: bool = True) -> fcl.DynamicAABBTreeCollisionManager:
+        """A manager of every obstacle except part ``exclude_key`` and the voxels it explains
+        (``include_static=False``: without the bin, tray and table)."""
+        key = ("obstacles", exclude_key, include_parts, include_static)
         if key not in self._managers:
-            self._managers[key] = self._build_obstacles(exclude_key, include_parts)
+            self._managers[key] = self._build_obstacles(exclude_key, include_parts, include_static)
         return self._managers[key]
 
-    def _build_obstacles(self, exclude_key: int | None, include_parts: bool) -> fcl.DynamicAABBTreeCollisionManager:
-        objs = list(self.static)
+    def _build_obstacles(self, exclude_key: int | None, include_parts: bool,
+                         include_static: bool) -> fcl.DynamicAABBTreeCollisionManager:
+        objs = list(self.static) if include_static else []
         if include_parts:
             for k, o in self.part_objects.items():
                 if k != exclude_key:
@@ -141,6 +144,13 @@ def in_collision(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeC
     """Whether any object of manager ``a`` touches any of ``b``."""
     data = fcl.CollisionData()
     a.collide(b, data, fcl.defaultCollisionCallback)
+    return bool(data.result.is_collision)
+
+
+def object_in_collision(obj: fcl.CollisionObject, b: fcl.DynamicAABBTreeCollisionManager) -> bool:
+    """Whether one object touches any object of manager ``b``."""
+    data = fcl.CollisionData()
+    b.collide(obj, data, fcl.defaultCollisionCallback)
     return bool(data.result.is_collision)
 
 

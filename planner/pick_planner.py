@@ -14,15 +14,16 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import fcl
 import numpy as np
 
 from cell.arm_urdf import ToolGeometry
 from cell.part_model import PartModel
 from cell.se3 import inv_T, make_T, rot_x, rot_z
-from planner.collision_scene import CollisionScene, clearance_m, in_collision
+from planner.collision_scene import CollisionScene, clearance_m, in_collision, object_in_collision
 from planner.grasps import Grasp, jaw_approaches, part_grasps, turned_by_symmetry
 from planner.joint_paths import plan_joint_path
-from planner.robot_model import RobotModel, joint_limits
+from planner.robot_model import RobotModel, fcl_transform, jaw_closing_volume, joint_limits
 from planner.trajectories import JointLimits, JointTrajectory, time_line, time_path
 
 
@@ -92,7 +93,8 @@ class GraspCheck:
     ok: bool
     reason: str
     """'screened' (passed the tool-only checks, not planned further), 'ok' (planned), or the first
-    failed check: grasp_collision, pregrasp_collision, approach_collision (tool only); ik,
+    failed check: grasp_collision, closing_collision (a neighbour between a jaw's open fingers),
+    pregrasp_collision, approach_collision (tool only); ik,
     arm_collision, arm_approach_ik/jump/collision, arm_lift_ik/jump/collision, path, transfer (full
     plan)."""
     clearance_m: float = float("nan")
@@ -217,6 +219,8 @@ class PickPlanner:
                     break
             if not free:
                 check.reason = "grasp_collision"
+            elif tool == "jaw" and self._pinches_neighbour(T, opening, scene.obstacles(cand.key, include_static=False)):
+                check.reason = "closing_collision"
             else:
                 ok = True
                 for d in np.linspace(P.pregrasp_m, 0.01, 7):
@@ -233,6 +237,14 @@ class PickPlanner:
                                    + P.w_clear * max(check.clearance_m, 0.0) / P.clearance_cap_m)
             out.append((check.score if check.ok else -1.0, check, T, g, opening))
         return out
+
+    def _pinches_neighbour(self, T_world_tcp: np.ndarray, opening_m: float, neighbours) -> bool:
+        """Whether another part or unexplained cloud lies between a jaw's open fingers at this pose
+        (the fingers would close on it along with the target, or on it alone)."""
+        box, T_tcp_box = jaw_closing_volume(self.geometry, opening_m)
+        obj = fcl.CollisionObject(box)
+        obj.setTransform(fcl_transform(T_world_tcp @ T_tcp_box))
+        return object_in_collision(obj, neighbours)
 
     # -- full plan ------------------------------------------------------------------------------
     def _line(self, robot: RobotModel, T_a: np.ndarray, T_b: np.ndarray, q_seed: np.ndarray, is_valid,

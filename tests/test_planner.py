@@ -216,3 +216,28 @@ def test_a_part_against_a_wall_is_planned_by_the_wider_fallback_screening():
             same = np.linalg.norm(c.T_world_tcp[:3, 3] - old.T_world_tcp[:3, 3]) < 0.003 and \
                 c.T_world_tcp[:3, 2] @ old.T_world_tcp[:3, 2] > 0.98 and abs(c.T_world_tcp[:3, 1] @ old.T_world_tcp[:3, 1]) > 0.98
             assert not same
+
+
+def test_a_jaw_grasp_with_a_neighbour_between_its_open_fingers_is_rejected():
+    spec = BinSpec()
+    target, plate = plain_box((40, 20, 20)), plain_box((30, 4, 10))
+    T = make_T(t=[0.42, 0.0, 0.010])
+    T_plate = make_T(t=[0.42, 0.013, 0.005])  # 3 mm beside the target's +y face, inside the jaw's 10 mm gap
+
+    def screened(parts):
+        planner = PickPlanner(spec.depth_m, spec.T_world_tray, np.zeros(6))
+        try:
+            scene = CollisionScene(spec, parts)
+            rows = planner.screen(PlanCandidate(0, target, T, 1.0), "jaw", scene, scene.obstacles(exclude_key=0))
+        finally:
+            planner.close()
+        vertical = [(check, T_tcp) for _, check, T_tcp, _, _ in rows if T_tcp[2, 2] < -0.99]
+        across_y = [c.reason for c, T_tcp in vertical if abs(T_tcp[1, 1]) > 0.99]
+        across_x = [c.reason for c, T_tcp in vertical if abs(T_tcp[0, 1]) > 0.99]
+        return across_y, across_x
+
+    alone_y, alone_x = screened([EstimatedPart(0, target, T)])
+    assert alone_y and all(r == "screened" for r in alone_y + alone_x)
+    pinched_y, beside_x = screened([EstimatedPart(0, target, T), EstimatedPart(1, plate, T_plate)])
+    assert pinched_y and all(r == "closing_collision" for r in pinched_y)  # the fingers would close on the plate too
+    assert "screened" in beside_x  # closing along x, the plate lies outside the fingers' path
