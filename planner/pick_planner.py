@@ -50,6 +50,12 @@ class PlanParams:
     """When no grasp of the usual screening gives a plan on any candidate, the pick session screens
     them once more with these wider limits (more grasps, steeper approaches: a part against a wall or
     in a corner is often reachable only tilted away from it); tool poses already tried are skipped."""
+    finger_clearance_m: float = 0.003
+    """A jaw grasp passes only if its fingers this far short of each contact clear the whole target
+    (a flat finger on a contact face tilted within the friction cone still clears it)..."""
+    finger_depth_margin_m: float = 0.002
+    """... with its fingertips this much deeper than planned (the physics' convex shapes carry a
+    collision margin of about 1 mm, and the grip settles a little lower)."""
     candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 4
@@ -93,7 +99,8 @@ class GraspCheck:
     ok: bool
     reason: str
     """'screened' (passed the tool-only checks, not planned further), 'ok' (planned), or the first
-    failed check: grasp_collision, closing_collision (a neighbour between a jaw's open fingers),
+    failed check: grasp_collision, finger_collision (the nearly closed fingers overlap the target
+    beside the contacts), closing_collision (a neighbour between a jaw's open fingers),
     pregrasp_collision, approach_collision (tool only); ik,
     arm_collision, arm_approach_ik/jump/collision, arm_lift_ik/jump/collision, path, transfer (full
     plan)."""
@@ -210,15 +217,20 @@ class PickPlanner:
             opening = min(g.width_m + 0.02, self.geometry.max_opening_m) if tool == "jaw" else 0.0
             robot.set_opening(opening)
             check = GraspCheck(cand.key, tool, i, False, "screened", T_world_tcp=T)
-            free = False
+            free, fingers_hit = False, False
             for back in ((0.002,) if tool == "suction" else P.jaw_backoffs_m):
-                robot.place_tool(_along_z(T, -back))
-                if not (in_collision(robot.tool_manager, target) or in_collision(robot.tool_manager, obstacles)):
-                    free = True
-                    T = T if tool == "suction" else _along_z(T, -back)
-                    break
+                T_back = _along_z(T, -back)
+                robot.place_tool(T_back)
+                if in_collision(robot.tool_manager, target) or in_collision(robot.tool_manager, obstacles):
+                    continue
+                if tool == "jaw" and self._fingers_hit_target(robot, T_back, g, target):
+                    fingers_hit = True
+                    continue
+                free = True
+                T = T if tool == "suction" else T_back
+                break
             if not free:
-                check.reason = "grasp_collision"
+                check.reason = "finger_collision" if fingers_hit else "grasp_collision"
             elif tool == "jaw" and self._pinches_neighbour(T, opening, scene.obstacles(cand.key, include_static=False)):
                 check.reason = "closing_collision"
             else:
@@ -237,6 +249,18 @@ class PickPlanner:
                                    + P.w_clear * max(check.clearance_m, 0.0) / P.clearance_cap_m)
             out.append((check.score if check.ok else -1.0, check, T, g, opening))
         return out
+
+    def _fingers_hit_target(self, robot: RobotModel, T_world_tcp: np.ndarray, g: Grasp, target) -> bool:
+        """Whether a jaw's fingers, nearly closed (``finger_clearance_m`` short of each contact) and
+        ``finger_depth_margin_m`` deeper along the approach, would overlap the target anywhere: the
+        part has material beside or under the contacts (a flange under the gripped sleeve) that the
+        closing fingertips would catch on and stay wedged in."""
+        opening = robot.opening_m
+        robot.set_opening(g.width_m + 2 * self.params.finger_clearance_m)
+        robot.place_tool(_along_z(T_world_tcp, self.params.finger_depth_margin_m))
+        hit = in_collision(robot.tool_manager, target)
+        robot.set_opening(opening)
+        return hit
 
     def _pinches_neighbour(self, T_world_tcp: np.ndarray, opening_m: float, neighbours) -> bool:
         """Whether another part or unexplained cloud lies between a jaw's open fingers at this pose

@@ -241,3 +241,31 @@ def test_a_jaw_grasp_with_a_neighbour_between_its_open_fingers_is_rejected():
     pinched_y, beside_x = screened([EstimatedPart(0, target, T), EstimatedPart(1, plate, T_plate)])
     assert pinched_y and all(r == "closing_collision" for r in pinched_y)  # the fingers would close on the plate too
     assert "screened" in beside_x  # closing along x, the plate lies outside the fingers' path
+
+
+def test_jaw_fingertips_do_not_close_onto_a_ledge_of_the_gripped_part():
+    # a 20 mm post on a 30 mm base: the open fingers (40 mm) clear the base, the closed ones would not
+    post_on_base = build_part_model("test_post_on_base", "test", "matte", False,
+                                    box((0.03, 0.03, 0.01), (0, 0, 0.005)) + box((0.02, 0.02, 0.03), (0, 0, 0.025)),
+                                    2700.0, [], [], (0.5, 0.5, 0.5, 1.0), {"builder": "test_post_on_base"})
+    spec = BinSpec()
+    T = make_T(t=[0.42, 0.0, -post_on_base.mesh.bounds[0, 2]])  # standing on the floor (z = 0)
+    base_top_z = 0.01
+    tip_beyond_tcp_m = G.jaw_extension_m + G.palm_size_m[2] + G.finger_size_m[2] - G.T_flange_tcp_z_m("jaw")
+
+    def vertical_tips(planner):
+        scene = CollisionScene(spec, [EstimatedPart(0, post_on_base, T)])
+        rows = planner.screen(PlanCandidate(0, post_on_base, T, 1.0), "jaw", scene, scene.obstacles(exclude_key=0))
+        return [(T_tcp[2, 3] - tip_beyond_tcp_m, check.reason) for _, check, T_tcp, g, _ in rows
+                if T_tcp[2, 2] < -0.99 and g.width_m < 0.025]
+
+    planner = PickPlanner(spec.depth_m, spec.T_world_tray, np.zeros(6))
+    try:
+        checked = vertical_tips(planner)
+        planner._fingers_hit_target = lambda *a: False
+        unchecked = vertical_tips(planner)
+    finally:
+        planner.close()
+    assert checked and all(tip > base_top_z + 0.002 for tip, reason in checked if reason == "screened")
+    assert any(reason == "screened" for _, reason in checked)
+    assert any(tip < base_top_z for tip, reason in unchecked if reason == "screened")  # what the check prevents
