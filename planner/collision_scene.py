@@ -106,25 +106,28 @@ class CollisionScene:
         return (cells + 0.5) * VOXEL_M, near[idx]
 
     def obstacles(self, exclude_key: int | None = None, include_parts: bool = True,
-                  include_static: bool = True) -> fcl.DynamicAABBTreeCollisionManager:
+                  include_static: bool = True, include_cloud: bool = True) -> fcl.DynamicAABBTreeCollisionManager:
         """A manager of every obstacle except part ``exclude_key`` and the voxels it explains
-        (``include_static=False``: without the bin, tray and table)."""
-        key = ("obstacles", exclude_key, include_parts, include_static)
+        (the ``include_*`` switches leave out the other parts, the bin with tray and table, or the
+        cloud's voxels)."""
+        key = ("obstacles", exclude_key, include_parts, include_static, include_cloud)
         if key not in self._managers:
-            self._managers[key] = self._build_obstacles(exclude_key, include_parts, include_static)
+            self._managers[key] = self._build_obstacles(exclude_key, include_parts, include_static, include_cloud)
         return self._managers[key]
 
-    def _build_obstacles(self, exclude_key: int | None, include_parts: bool,
-                         include_static: bool) -> fcl.DynamicAABBTreeCollisionManager:
+    def _build_obstacles(self, exclude_key: int | None, include_parts: bool, include_static: bool,
+                         include_cloud: bool) -> fcl.DynamicAABBTreeCollisionManager:
         objs = list(self.static) if include_static else []
         if include_parts:
             for k, o in self.part_objects.items():
                 if k != exclude_key:
                     objs += o
         half = np.full(3, VOXEL_M / 2)
-        for c, owner in zip(self.voxels_m, self.voxel_owner):
+        for c, owner in zip(self.voxels_m, self.voxel_owner) if include_cloud else ():
             if exclude_key is None or owner != exclude_key:
                 objs.append(_box_object(half, c))
+        if not objs:
+            objs.append(_box_object(np.full(3, 1e-4), np.array([0.0, 0.0, -10.0])))  # an empty manager collides with nothing
         m = fcl.DynamicAABBTreeCollisionManager()
         m.registerObjects(objs)
         m.setup()

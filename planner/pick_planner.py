@@ -200,6 +200,7 @@ class PickPlanner:
         wider limits of the fallback screening (see :class:`PlanParams`)."""
         P, robot = self.params, self.robot(tool)
         target = scene.target_manager(cand.key)
+        neighbours = scene.obstacles(cand.key, include_static=False, include_cloud=False) if tool == "jaw" else None
         max_tilt, tilts, limit = ((P.wide_max_tilt_deg, P.wide_jaw_tilts_deg, P.wide_grasps_per_candidate) if wide
                                   else (P.max_tilt_deg, P.jaw_tilts_deg, P.grasps_per_candidate))
         out, cos_tilt = [], np.cos(np.radians(max_tilt))
@@ -231,7 +232,7 @@ class PickPlanner:
                 break
             if not free:
                 check.reason = "finger_collision" if fingers_hit else "grasp_collision"
-            elif tool == "jaw" and self._pinches_neighbour(T, opening, scene.obstacles(cand.key, include_static=False)):
+            elif tool == "jaw" and self._pinches_neighbour(T, opening, neighbours):
                 check.reason = "closing_collision"
             else:
                 ok = True
@@ -263,8 +264,10 @@ class PickPlanner:
         return hit
 
     def _pinches_neighbour(self, T_world_tcp: np.ndarray, opening_m: float, neighbours) -> bool:
-        """Whether another part or unexplained cloud lies between a jaw's open fingers at this pose
-        (the fingers would close on it along with the target, or on it alone)."""
+        """Whether another estimated part lies between a jaw's open fingers at this pose (the fingers
+        would close on it along with the target, or on it alone). The cloud's voxels are left out:
+        flying pixels along a part's silhouette float beside it, and they vetoed sparse grasps that
+        succeeded."""
         box, T_tcp_box = jaw_closing_volume(self.geometry, opening_m)
         obj = fcl.CollisionObject(box)
         obj.setTransform(fcl_transform(T_world_tcp @ T_tcp_box))
