@@ -56,6 +56,11 @@ class PlanParams:
     finger_depth_margin_m: float = 0.002
     """... with its fingertips this much deeper than planned (the physics' convex shapes carry a
     collision margin of about 1 mm, and the grip settles a little lower)."""
+    pinch_penalty: float = 1.0
+    """Subtracted from the score of a jaw grasp with another estimated part between its open
+    fingers, which the fingers would squeeze along with the target or take instead of it: such a
+    grasp is tried only after every one without (scores lie in [0, 1]). Not a veto: in a dense pile
+    it is often the only jaw grasp left, and refusing it ended scenes that picked on before."""
     candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 4
@@ -100,14 +105,15 @@ class GraspCheck:
     reason: str
     """'screened' (passed the tool-only checks, not planned further), 'ok' (planned), or the first
     failed check: grasp_collision, finger_collision (the nearly closed fingers overlap the target
-    beside the contacts), closing_collision (a neighbour between a jaw's open fingers),
-    pregrasp_collision, approach_collision (tool only); ik,
+    beside the contacts), pregrasp_collision, approach_collision (tool only); ik,
     arm_collision, arm_approach_ik/jump/collision, arm_lift_ik/jump/collision, path, transfer (full
     plan)."""
     clearance_m: float = float("nan")
     score: float = float("nan")
     T_world_tcp: np.ndarray | None = None
     """The screened tool pose (before a jaw's back-off)."""
+    pinches: bool = False
+    """A jaw grasp with another estimated part between its open fingers (see ``PlanParams.pinch_penalty``)."""
 
 
 @dataclasses.dataclass
@@ -232,8 +238,6 @@ class PickPlanner:
                 break
             if not free:
                 check.reason = "finger_collision" if fingers_hit else "grasp_collision"
-            elif tool == "jaw" and self._pinches_neighbour(T, opening, neighbours):
-                check.reason = "closing_collision"
             else:
                 ok = True
                 for d in np.linspace(P.pregrasp_m, 0.01, 7):
@@ -246,8 +250,10 @@ class PickPlanner:
                     robot.place_tool(_along_z(T, -0.01))
                     check.clearance_m = min(clearance_m(robot.tool_manager, obstacles), P.clearance_cap_m)
                     check.ok = True
+                    check.pinches = tool == "jaw" and self._pinches_neighbour(T, opening, neighbours)
                     check.score = (P.w_conf * cand.confidence + P.w_quality * g.quality
-                                   + P.w_clear * max(check.clearance_m, 0.0) / P.clearance_cap_m)
+                                   + P.w_clear * max(check.clearance_m, 0.0) / P.clearance_cap_m
+                                   - (P.pinch_penalty if check.pinches else 0.0))
             out.append((check.score if check.ok else -1.0, check, T, g, opening))
         return out
 

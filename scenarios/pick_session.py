@@ -305,6 +305,7 @@ def _candidate_rows(props, gts, objs, T0, T_ref, conf, checks) -> list[dict]:
                      "coarse": {**err(T0[i]), "score": float(p.score)},
                      "refined": {**err(T_ref[i]), "confidence": float(conf[i])},
                      "checks": [{"tool": c.tool, "grasp": c.grasp_index, "reason": c.reason,
-                                 "clearance_mm": None if np.isnan(c.clearance_m) else float(c.clearance_m * 1e3)}
+                                 "clearance_mm": None if np.isnan(c.clearance_m) else float(c.clearance_m * 1e3),
+                                 "pinches": c.pinches}
                                 for c in mine]})
     return rows

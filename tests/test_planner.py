@@ -218,7 +218,7 @@ def test_a_part_against_a_wall_is_planned_by_the_wider_fallback_screening():
             assert not same
 
 
-def test_a_jaw_grasp_with_a_neighbour_between_its_open_fingers_is_rejected():
+def test_a_jaw_grasp_with_a_neighbour_between_its_open_fingers_is_ranked_last():
     spec = BinSpec()
     target, plate = plain_box((40, 20, 20)), plain_box((30, 4, 10))
     T = make_T(t=[0.42, 0.0, 0.010])
@@ -231,16 +231,18 @@ def test_a_jaw_grasp_with_a_neighbour_between_its_open_fingers_is_rejected():
             rows = planner.screen(PlanCandidate(0, target, T, 1.0), "jaw", scene, scene.obstacles(exclude_key=0))
         finally:
             planner.close()
-        vertical = [(check, T_tcp) for _, check, T_tcp, _, _ in rows if T_tcp[2, 2] < -0.99]
-        across_y = [c.reason for c, T_tcp in vertical if abs(T_tcp[1, 1]) > 0.99]
-        across_x = [c.reason for c, T_tcp in vertical if abs(T_tcp[0, 1]) > 0.99]
+        vertical = [(check, T_tcp) for _, check, T_tcp, _, _ in rows if T_tcp[2, 2] < -0.99 and check.ok]
+        across_y = [c for c, T_tcp in vertical if abs(T_tcp[1, 1]) > 0.99]
+        across_x = [c for c, T_tcp in vertical if abs(T_tcp[0, 1]) > 0.99]
         return across_y, across_x
 
     alone_y, alone_x = screened([EstimatedPart(0, target, T)])
-    assert alone_y and all(r == "screened" for r in alone_y + alone_x)
+    assert alone_y and alone_x and not any(c.pinches for c in alone_y + alone_x)
     pinched_y, beside_x = screened([EstimatedPart(0, target, T), EstimatedPart(1, plate, T_plate)])
-    assert pinched_y and all(r == "closing_collision" for r in pinched_y)  # the fingers would close on the plate too
-    assert "screened" in beside_x  # closing along x, the plate lies outside the fingers' path
+    assert pinched_y and all(c.pinches for c in pinched_y)  # the fingers would close on the plate too
+    clean_x = [c for c in beside_x if not c.pinches]  # closing along x near the centre, the plate is outside their path
+    assert clean_x
+    assert max(c.score for c in pinched_y + beside_x if c.pinches) < 0 <= min(c.score for c in clean_x)
 
 
 def test_jaw_fingertips_do_not_close_onto_a_ledge_of_the_gripped_part():
