@@ -58,11 +58,16 @@ class Arm:
             p.changeDynamics(self.body, j, linearDamping=0.0, angularDamping=0.0)
             # own group, so that sensing rays (mask SCENE_GROUP) pass through the arm and its tool
             p.setCollisionFilterGroupMask(self.body, j, ARM_GROUP, 0xFFFF)
+        self.set_finger_friction(True)
+        self.set_q(HOME_Q_RAD)
+
+    def set_finger_friction(self, on: bool) -> None:
+        """The jaw fingers' friction: gripping (on), or none at all while they let go (off)."""
         for j in self.finger_joints:
             # friction anchors keep a pinched part from creeping out of the fingers (PyBullet's
             # friction otherwise lets thin parts slip at any grip force)
-            p.changeDynamics(self.body, j, lateralFriction=1.2, spinningFriction=0.01, frictionAnchor=1)
-        self.set_q(HOME_Q_RAD)
+            self.world.p.changeDynamics(self.body, j, lateralFriction=1.2 if on else 0.0,
+                                        spinningFriction=0.01 if on else 0.0, frictionAnchor=int(on))
 
     # -- state ----------------------------------------------------------------------------------
     def q(self) -> np.ndarray:

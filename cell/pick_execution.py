@@ -259,7 +259,7 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
         if cup is not None:
             cup.release()
         else:
-            jaw.open(duration_s=0.3)
+            jaw.release(carried)
         if not rep.fault:
             world.step(int(RELEASE_SETTLE_S / world.settings.time_step_s))
             rep.fault = _check_physics(world, part_bodies)

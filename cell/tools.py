@@ -193,6 +193,24 @@ class ParallelJaw:
         world.step(int(np.ceil(P.settle_s / dt)))
         return self.opening_m()
 
+    def release(self, held_body: int, duration_s: float = 0.3, settle_s: float = 0.3) -> None:
+        """Open fully to let go of ``held_body`` (-1: none) and wait ``settle_s``, with the fingers'
+        friction and the part's friction anchor off meanwhile: in the contact solver a part
+        squeezed for seconds stays anchored to a finger after the grip opens (a c_clamp hung 11 cm
+        above the tray on an open finger until the arm moved away), so only geometry, a part
+        hooked on a finger, can keep it there."""
+        p = self.arm.world.p
+        self.arm.set_finger_friction(False)
+        if held_body >= 0:
+            p.changeDynamics(held_body, -1, frictionAnchor=0)
+        try:
+            self.open(duration_s=duration_s)
+            self.arm.world.step(int(settle_s / self.arm.world.settings.time_step_s))
+        finally:
+            self.arm.set_finger_friction(True)
+            if held_body >= 0:
+                p.changeDynamics(held_body, -1, frictionAnchor=1)
+
     def hold(self) -> None:
         """Keep squeezing (call before moving while holding)."""
         self._drive(0.0, self.params.grip_force_n, self.params.squeeze_speed_m_s)
