@@ -116,3 +116,28 @@ def test_jaw_stops_at_a_thin_walled_cap_and_lifts_it(floor_world):
     z0 = z_of(floor_world, body)
     arm.move_linear(down(centre + [0.0, 0.0, 0.2]), speed_m_s=0.2, on_step=jaw.hold)
     assert z_of(floor_world, body) - z0 > 0.18
+
+
+def test_the_open_jaw_lets_go_of_a_part_that_only_friction_keeps_on_a_finger(floor_world):
+    # closing axis 75 degrees from horizontal: once the fingers open, the box lies on the lower
+    # finger's face, a 15 degree slope that the fingers' gripping friction (1.2) holds it on (checked:
+    # it stays 23 cm up); at the release only geometry may keep a part on a finger
+    from cell.part_model import build_part_model
+    from cell.part_pieces import box
+    m = build_part_model("test_box_30x40x30", "test", "matte", False, box((0.03, 0.04, 0.03)), 1000.0, [], [],
+                         (0.5, 0.5, 0.5, 1.0), {"builder": "test_box"})
+    arm = Arm(floor_world, "jaw")
+    jaw = ParallelJaw(arm)
+    T_tcp = down([0.40, 0.0, 0.25]) @ make_T(rot_x(np.radians(75)))
+    arm.set_q(arm.solve_ik(T_tcp))
+    jaw.set_opening(0.042)  # 1 mm from each face: the fingers close before the box falls away
+    body = spawn_part(floor_world, m, T_tcp)
+    assert jaw.close() == pytest.approx(0.04, abs=0.003)
+    for _ in range(120):
+        jaw.hold()
+        floor_world.step(1)
+    assert z_of(floor_world, body) > 0.2  # gripped
+    jaw.release(body)
+    assert z_of(floor_world, body) < 0.05  # slid off the open finger to the floor
+    info = floor_world.p.getDynamicsInfo(arm.body, arm.finger_joints[0])
+    assert info[1] == pytest.approx(1.2)  # the fingers grip again afterwards
