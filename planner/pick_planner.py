@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import time
 
-import fcl
 import numpy as np
 
 from cell.arm_urdf import ToolGeometry
@@ -23,7 +22,7 @@ from cell.se3 import inv_T, make_T, rot_x, rot_z
 from planner.collision_scene import CollisionScene, clearance_m, in_collision, object_in_collision
 from planner.grasps import Grasp, jaw_approaches, part_grasps, turned_by_symmetry
 from planner.joint_paths import plan_joint_path
-from planner.robot_model import RobotModel, fcl_transform, jaw_closing_volume, joint_limits
+from planner.robot_model import RobotModel, jaw_closing_object, joint_limits
 from planner.trajectories import JointLimits, JointTrajectory, time_line, time_path
 
 
@@ -51,11 +50,11 @@ class PlanParams:
     them once more with these wider limits (more grasps, steeper approaches: a part against a wall or
     in a corner is often reachable only tilted away from it); tool poses already tried are skipped."""
     finger_clearance_m: float = 0.003
-    """A jaw grasp passes only if its fingers this far short of each contact clear the whole target
-    (a flat finger on a contact face tilted within the friction cone still clears it)..."""
     finger_depth_margin_m: float = 0.002
-    """... with its fingertips this much deeper than planned (the physics' convex shapes carry a
-    collision margin of about 1 mm, and the grip settles a little lower)."""
+    """A jaw grasp passes only if its fingers, ``finger_clearance_m`` short of each contact (a flat
+    finger on a contact face tilted within the friction cone still clears it) and this much deeper
+    than planned (the physics' convex shapes carry a collision margin of about 1 mm), clear the
+    whole target."""
     pinch_penalty: float = 1.0
     """Subtracted from the score of a jaw grasp with another estimated part between its open
     fingers, which the fingers would squeeze along with the target or take instead of it: such a
@@ -274,10 +273,7 @@ class PickPlanner:
         would close on it along with the target, or on it alone). The cloud's voxels are left out:
         flying pixels along a part's silhouette float beside it, and they vetoed sparse grasps that
         succeeded."""
-        box, T_tcp_box = jaw_closing_volume(self.geometry, opening_m)
-        obj = fcl.CollisionObject(box)
-        obj.setTransform(fcl_transform(T_world_tcp @ T_tcp_box))
-        return object_in_collision(obj, neighbours)
+        return object_in_collision(jaw_closing_object(self.geometry, opening_m, T_world_tcp), neighbours)
 
     # -- full plan ------------------------------------------------------------------------------
     def _line(self, robot: RobotModel, T_a: np.ndarray, T_b: np.ndarray, q_seed: np.ndarray, is_valid,

@@ -62,13 +62,15 @@ def tool_shapes(tool: str, g: ToolGeometry, opening_m: float = 0.0) -> list[tupl
     return shapes
 
 
-def jaw_closing_volume(g: ToolGeometry, opening_m: float) -> tuple[fcl.Box, np.ndarray]:
-    """(box, T_tcp_box): the space the jaw's fingers sweep as they close from ``opening_m``, between
+def jaw_closing_object(g: ToolGeometry, opening_m: float, T_world_tcp: np.ndarray) -> fcl.CollisionObject:
+    """The space a jaw's fingers sweep as they close from ``opening_m`` at a TCP pose: a box between
     their inner faces (1 mm short of each), as wide and as long as a finger. Whatever lies in it
     besides the target is pinched with it."""
     fx, _, fz = g.finger_size_m
     z = -g.T_flange_tcp_z_m("jaw") + g.jaw_extension_m + g.palm_size_m[2] + fz / 2
-    return fcl.Box(fx, max(min(opening_m, g.max_opening_m) - 0.002, 1e-4), fz), make_T(t=[0, 0, z])
+    obj = fcl.CollisionObject(fcl.Box(fx, max(min(opening_m, g.max_opening_m) - 0.002, 1e-4), fz))
+    obj.setTransform(fcl_transform(T_world_tcp @ make_T(t=[0, 0, z])))
+    return obj
 
 
 class RobotModel:
