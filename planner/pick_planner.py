@@ -259,8 +259,8 @@ class PickPlanner:
     def _fingers_hit_target(self, robot: RobotModel, T_world_tcp: np.ndarray, g: Grasp, target) -> bool:
         """Whether a jaw's fingers, nearly closed (``finger_clearance_m`` short of each contact) and
         ``finger_depth_margin_m`` deeper along the approach, would overlap the target anywhere: the
-        part has material beside or under the contacts (a flange under the gripped sleeve) that the
-        closing fingertips would catch on and stay wedged in."""
+        part has material beside or under the contacts (a base under the gripped post) that the
+        closing fingertips would land on."""
         opening = robot.opening_m
         robot.set_opening(g.width_m + 2 * self.params.finger_clearance_m)
         robot.place_tool(_along_z(T_world_tcp, self.params.finger_depth_margin_m))
@@ -271,8 +271,8 @@ class PickPlanner:
     def _pinches_neighbour(self, T_world_tcp: np.ndarray, opening_m: float, neighbours) -> bool:
         """Whether another estimated part lies between a jaw's open fingers at this pose (the fingers
         would close on it along with the target, or on it alone). The cloud's voxels are left out:
-        flying pixels along a part's silhouette float beside it, and they vetoed sparse grasps that
-        succeeded."""
+        flying pixels float beside a part's silhouette, and counting them refused sparse grasps
+        (when this was still a veto) that had succeeded."""
         return object_in_collision(jaw_closing_object(self.geometry, opening_m, T_world_tcp), neighbours)
 
     # -- full plan ------------------------------------------------------------------------------
