@@ -23,6 +23,9 @@ ARM_GROUP = 0x2
 SCENE_GROUP = 0x1
 HOME_Q_RAD = np.array([0.0, -0.6, -0.9, 0.0, 1.5, 0.0])
 """A joint configuration with the tool pointing down in front of the robot."""
+FINGER_FRICTION = 1.2
+FINGER_SPINNING_FRICTION = 0.01
+"""The jaw fingers' friction coefficients while they grip (see :meth:`Arm.set_finger_friction`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,8 +69,9 @@ class Arm:
         for j in self.finger_joints:
             # friction anchors keep a pinched part from creeping out of the fingers (PyBullet's
             # friction otherwise lets thin parts slip at any grip force)
-            self.world.p.changeDynamics(self.body, j, lateralFriction=1.2 if on else 0.0,
-                                        spinningFriction=0.01 if on else 0.0, frictionAnchor=int(on))
+            self.world.p.changeDynamics(self.body, j, lateralFriction=FINGER_FRICTION if on else 0.0,
+                                        spinningFriction=FINGER_SPINNING_FRICTION if on else 0.0,
+                                        frictionAnchor=int(on))
 
     # -- state ----------------------------------------------------------------------------------
     def q(self) -> np.ndarray:

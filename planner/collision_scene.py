@@ -126,8 +126,6 @@ class CollisionScene:
         for c, owner in zip(self.voxels_m, self.voxel_owner) if include_cloud else ():
             if exclude_key is None or owner != exclude_key:
                 objs.append(_box_object(half, c))
-        if not objs:
-            objs.append(_box_object(np.full(3, 1e-4), np.array([0.0, 0.0, -10.0])))  # an empty manager collides with nothing
         m = fcl.DynamicAABBTreeCollisionManager()
         m.registerObjects(objs)
         m.setup()
