@@ -18,11 +18,12 @@ import numpy as np
 
 from cell.arm_urdf import ToolGeometry
 from cell.part_model import PartModel
-from cell.se3 import inv_T, make_T, rot_x, rot_z
+from cell.se3 import inv_T, make_T, rot_x
 from planner.collision_scene import CollisionScene, clearance_m, in_collision, object_in_collision
 from planner.grasps import Grasp, jaw_approaches, part_grasps, turned_by_symmetry
 from planner.joint_paths import plan_joint_path
 from planner.robot_model import RobotModel, jaw_closing_object, joint_limits
+from planner.tool_poses import along_z, distinct_poses, yaw_to_world_x
 from planner.trajectories import JointLimits, JointTrajectory, time_line, time_path
 
 
@@ -63,6 +64,10 @@ class PlanParams:
     candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 4
+    ik_misses: int = 48
+    """Grasps whose pre-grasp has no IK (out of the arm's reach, about 10 ms each) do not count
+    against the two limits above, up to this many per plan: they had used up a dense frame's plans
+    while reachable grasps waited."""
     clearance_cap_m: float = 0.02
     w_conf: float = 0.3
     w_quality: float = 0.2
@@ -135,46 +140,6 @@ class PickPlan:
     timings_s: dict
 
 
-def _yaw_to_world_x(T_world_tcp: np.ndarray) -> np.ndarray:
-    """The suction TCP rotated about its axis so its x axis points along world +x as far as possible."""
-    R = T_world_tcp[:3, :3]
-    z = R[:, 2]
-    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    if np.linalg.norm(x) < 1e-6:
-        return T_world_tcp
-    x /= np.linalg.norm(x)
-    a = np.arctan2(x @ R[:, 1], x @ R[:, 0])
-    return T_world_tcp @ make_T(rot_z(a))
-
-
-def _distinct(placed: list[tuple], min_dist_m: float = 0.003, min_cos: float = 0.98,
-              seen: list | None = None) -> list[tuple]:
-    """``placed`` (best first; world TCP pose last) without near-duplicate tool poses: within
-    ``min_dist_m`` and with approach and closing axes (either sign) within ``arccos(min_cos)`` of a
-    kept one or of one of the poses ``seen`` (4, 4) before."""
-    before = [np.asarray(T) for T in seen or ()]
-    ref = np.empty((len(before) + len(placed), 4, 4))  # poses a new one is compared with: seen, then kept
-    n = len(before)
-    if n:
-        ref[:n] = before
-    kept: list[tuple] = []
-    for item in placed:
-        T = item[-1]
-        K = ref[:n]
-        same = ((np.linalg.norm(K[:, :3, 3] - T[:3, 3], axis=1) < min_dist_m) & (K[:, :3, 2] @ T[:3, 2] > min_cos)
-                & (np.abs(K[:, :3, 1] @ T[:3, 1]) > min_cos))
-        if not same.any():
-            kept.append(item)
-            ref[n] = T
-            n += 1
-    return kept
-
-
-def _along_z(T: np.ndarray, d_m: float) -> np.ndarray:
-    """``T`` moved by ``d_m`` along its own z axis."""
-    return T @ make_T(t=[0.0, 0.0, d_m])
-
-
 class PickPlanner:
     """Plans picks for an xArm6 at the world origin over one bin."""
 
@@ -215,17 +180,17 @@ class PickPlanner:
             T0 = cand.T_world_part @ g.T_part_tcp
             if avoid_m is not None and len(avoid_m) and np.min(np.linalg.norm(avoid_m - T0[:3, 3], axis=1)) < AVOID_RADIUS_M:
                 continue
-            for T in ([_yaw_to_world_x(T0)] if tool == "suction" else jaw_approaches(T0, tilts)):
+            for T in ([yaw_to_world_x(T0)] if tool == "suction" else jaw_approaches(T0, tilts)):
                 if -T[2, 2] >= cos_tilt:
                     placed.append((g.quality * (-T[2, 2]), i, g, T))
         placed.sort(key=lambda x: -x[0])
-        for _, i, g, T in _distinct(placed, seen=skip)[:limit]:
+        for _, i, g, T in distinct_poses(placed, seen=skip)[:limit]:
             opening = min(g.width_m + 0.02, self.geometry.max_opening_m) if tool == "jaw" else 0.0
             robot.set_opening(opening)
             check = GraspCheck(cand.key, tool, i, False, "screened", T_world_tcp=T)
             free, fingers_hit = False, False
             for back in ((0.002,) if tool == "suction" else P.jaw_backoffs_m):
-                T_back = _along_z(T, -back)
+                T_back = along_z(T, -back)
                 robot.place_tool(T_back)
                 if in_collision(robot.tool_manager, target) or in_collision(robot.tool_manager, obstacles):
                     continue
@@ -240,13 +205,13 @@ class PickPlanner:
             else:
                 ok = True
                 for d in np.linspace(P.pregrasp_m, 0.01, 7):
-                    robot.place_tool(_along_z(T, -d))
+                    robot.place_tool(along_z(T, -d))
                     if in_collision(robot.tool_manager, obstacles) or (d == P.pregrasp_m and in_collision(robot.tool_manager, target)):
                         check.reason = "pregrasp_collision" if d == P.pregrasp_m else "approach_collision"
                         ok = False
                         break
                 if ok:
-                    robot.place_tool(_along_z(T, -0.01))
+                    robot.place_tool(along_z(T, -0.01))
                     check.clearance_m = min(clearance_m(robot.tool_manager, obstacles), P.clearance_cap_m)
                     check.ok = True
                     check.pinches = tool == "jaw" and self._pinches_neighbour(T, opening, neighbours)
@@ -263,7 +228,7 @@ class PickPlanner:
         closing fingertips would land on."""
         opening = robot.opening_m
         robot.set_opening(g.width_m + 2 * self.params.finger_clearance_m)
-        robot.place_tool(_along_z(T_world_tcp, self.params.finger_depth_margin_m))
+        robot.place_tool(along_z(T_world_tcp, self.params.finger_depth_margin_m))
         hit = in_collision(robot.tool_manager, target)
         robot.set_opening(opening)
         return hit
@@ -317,8 +282,8 @@ class PickPlanner:
             robot.place(q)
             return not in_collision(robot.manager, obstacles)
 
-        T_grasp = _along_z(T, P.press_m) if tool == "suction" else T
-        T_pre = _along_z(T, -P.pregrasp_m)
+        T_grasp = along_z(T, P.press_m) if tool == "suction" else T
+        T_pre = along_z(T, -P.pregrasp_m)
         q_pre = robot.solve_ik(T_pre, q_start)
         if q_pre is None:
             return None, "ik"
@@ -383,14 +348,18 @@ class PickPlanner:
                         ranked.append((score, len(ranked), cand, tool, T, g, opening, check, obstacles))
         ranked.sort(key=lambda r: (-r[0], r[1]))
         tries: dict[int, int] = {}
+        ik_misses = 0
         for score, _, cand, tool, T, g, opening, check, obstacles in ranked:
-            if sum(tries.values()) >= P.full_plans:
+            if sum(tries.values()) >= P.full_plans or ik_misses >= P.ik_misses:
                 break
             if tries.get(cand.key, 0) >= P.full_plans_per_candidate:
                 continue
-            tries[cand.key] = tries.get(cand.key, 0) + 1
             plan, reason = self.full_plan(cand, tool, T, g, opening, scene, obstacles, q_start, seed)
             check.reason = reason
+            if reason == "ik":
+                ik_misses += 1
+            else:
+                tries[cand.key] = tries.get(cand.key, 0) + 1
             if plan is not None:
                 plan.clearance_m, plan.score = check.clearance_m, score
                 return plan, checks

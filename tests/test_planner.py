@@ -125,7 +125,7 @@ def test_ompl_path_timed_by_ruckig_is_collision_free_and_within_limits(suction_r
 def test_grasps_of_a_part_lying_on_its_side_turn_about_its_axis_to_approach_from_above():
     from cell.se3 import rot_y
     from planner.grasps import turned_by_symmetry
-    from planner.pick_planner import _distinct
+    from planner.tool_poses import distinct_poses
 
     model = get_part("motor_housing")  # a cylinder: continuous symmetry about z
     R_world_part = rot_y(np.pi / 2) @ rot_x(0.3)  # lying on its side
@@ -142,7 +142,7 @@ def test_grasps_of_a_part_lying_on_its_side_turn_about_its_axis_to_approach_from
                zip(turned_by_symmetry(part_grasps(box_model, "jaw"), box_model, R_world_part), part_grasps(box_model, "jaw")))
     placed = [(1.0, 0, None, make_T(t=[0, 0, 0])), (0.9, 1, None, make_T(t=[0.001, 0, 0])),
               (0.8, 2, None, make_T(rot_x(np.pi), [0.001, 0, 0])), (0.7, 3, None, make_T(t=[0.01, 0, 0]))]
-    assert [p[1] for p in _distinct(placed)] == [0, 2, 3]  # near-duplicate pose dropped, flipped approach kept
+    assert [p[1] for p in distinct_poses(placed)] == [0, 2, 3]  # near-duplicate pose dropped, flipped approach kept
 
 
 def test_a_thin_part_on_the_floor_is_gripped_as_deep_as_the_floor_allows():
@@ -271,3 +271,23 @@ def test_jaw_fingertips_do_not_close_onto_a_ledge_of_the_gripped_part():
     assert checked and all(tip > base_top_z + 0.002 for tip, reason in checked if reason == "screened")
     assert any(reason == "screened" for _, reason in checked)
     assert any(tip < base_top_z for tip, reason in unchecked if reason == "screened")  # what the check prevents
+
+
+def test_grasps_out_of_the_arms_reach_do_not_use_up_the_full_plans():
+    from scenarios.pick_session import PARK_Q_RAD
+    from planner.pick_planner import PlanParams
+    spec = BinSpec()
+    m = plain_box((40, 30, 20))
+    T_far = make_T(t=[1.2, 0.0, -0.001])  # on the table, beyond the xArm6's 0.7 m reach
+    T_bin = spec.T_world_bin @ make_T(t=[0.0, 0.0, 0.010])
+    planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD,
+                          params=PlanParams(full_plans=4, full_plans_per_candidate=4))
+    try:
+        scene = CollisionScene(spec, [EstimatedPart(0, m, T_far), EstimatedPart(1, m, T_bin)])
+        cands = [PlanCandidate(0, m, T_far, 1.0), PlanCandidate(1, m, T_bin, 0.0)]
+        plan, checks = planner.plan(cands, scene, ("suction",), PARK_Q_RAD)
+    finally:
+        planner.close()
+    far_ik = [c for c in checks if c.key == 0 and c.reason == "ik"]
+    assert len(far_ik) > 4  # every far grasp was tried first (higher confidence), more than the 4 full plans
+    assert plan is not None and plan.key == 1
