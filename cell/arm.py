@@ -55,6 +55,9 @@ class Arm:
         info = [p.getJointInfo(self.body, j) for j in ARM_JOINTS]
         self.lower_rad = np.array([i[8] for i in info])
         self.upper_rad = np.array([i[9] for i in info])
+        self._movable = [j for j in range(p.getNumJoints(self.body)) if p.getJointInfo(self.body, j)[2] != p.JOINT_FIXED]
+        self._movable_limits = ([p.getJointInfo(self.body, j)[8] for j in self._movable],
+                                [p.getJointInfo(self.body, j)[9] for j in self._movable])
         self.max_force_n = np.array([i[10] for i in info]) * 2.0
         self.max_velocity_rad_s = np.array([i[11] for i in info])
         for j in range(-1, p.getNumJoints(self.body)):
@@ -96,34 +99,47 @@ class Arm:
         """Joint positions (6,) reaching ``T_world_tcp``, or None; the arm's state is restored after.
 
         PyBullet's damped least-squares IK with 100 iterations, restarted from the seed and then
-        from random configurations; a solution must be within limits and tolerance.
+        from random configurations; a solution must be within limits and tolerance. When none is,
+        the same restarts run PyBullet's null-space IK, which keeps the joints inside their limits:
+        near the edge of the workspace (a steep approach over the far side of the bin) the plain
+        solver's answers lay outside them.
         """
-        p = self.world.p
         saved = self.q()
         seed = saved if q_seed is None else np.asarray(q_seed, float)
-        rng = rng or np.random.default_rng(0)
         pos, quat = pos_quat_from_T(T_world_tcp)
-        best = None
         try:
-            for k in range(restarts + 1):
-                start = seed if k == 0 else rng.uniform(self.lower_rad, self.upper_rad)
-                q = start
-                for _ in range(3):
-                    self._reset_q(q)
-                    sol = p.calculateInverseKinematics(self.body, self.tcp_link, pos.tolist(), quat.tolist(),
-                                                       maxNumIterations=100, residualThreshold=1e-6)
-                    q = np.array(sol[:6])
-                self._reset_q(q)
-                T = self.T_world_tcp()
-                dp = np.linalg.norm(T[:3, 3] - T_world_tcp[:3, 3])
-                dr = rotation_angle_rad(T[:3, :3], T_world_tcp[:3, :3])
-                in_limits = np.all(q >= self.lower_rad - 1e-6) and np.all(q <= self.upper_rad + 1e-6)
-                if dp < tol_m and dr < tol_rad and in_limits:
-                    best = q
-                    break
+            for null_space in (False, True):
+                rng_k = rng or np.random.default_rng(0)
+                for k in range(restarts + 1):
+                    q = self._ik_attempt(pos, quat, seed if k == 0 else rng_k.uniform(self.lower_rad, self.upper_rad),
+                                         null_space)
+                    T = self.T_world_tcp()
+                    dp = np.linalg.norm(T[:3, 3] - T_world_tcp[:3, 3])
+                    dr = rotation_angle_rad(T[:3, :3], T_world_tcp[:3, :3])
+                    in_limits = np.all(q >= self.lower_rad - 1e-6) and np.all(q <= self.upper_rad + 1e-6)
+                    if dp < tol_m and dr < tol_rad and in_limits:
+                        return q
         finally:
             self._reset_q(saved)
-        return best
+        return None
+
+    def _ik_attempt(self, pos: np.ndarray, quat: np.ndarray, q_start: np.ndarray, null_space: bool) -> np.ndarray:
+        """(6,) joints of three chained IK solves from ``q_start``; the arm is left there (for FK)."""
+        p, q = self.world.p, q_start
+        fingers = {j: p.getJointState(self.body, j)[0] for j in self.finger_joints}
+        lo, hi = self._movable_limits
+        for _ in range(3):
+            self._reset_q(q)
+            limits = {}
+            if null_space:  # one entry per movable joint (the jaw's fingers too); rest pose: where it is
+                rest = {**dict(zip(ARM_JOINTS, q)), **fingers}
+                limits = dict(lowerLimits=lo, upperLimits=hi, jointRanges=[b - a for a, b in zip(lo, hi)],
+                              restPoses=[rest[j] for j in self._movable])
+            sol = p.calculateInverseKinematics(self.body, self.tcp_link, pos.tolist(), quat.tolist(),
+                                               maxNumIterations=100, residualThreshold=1e-6, **limits)
+            q = np.array(sol[:6])
+        self._reset_q(q)
+        return q
 
     def _reset_q(self, q_rad) -> None:
         for j, v in zip(ARM_JOINTS, q_rad):

@@ -92,6 +92,18 @@ def test_planning_ik_round_trip(suction_robot):
         assert np.linalg.norm(T_got[:3, 3] - T[:3, 3]) < 1e-3
 
 
+def test_ik_finds_a_steep_approach_whose_plain_solutions_break_the_joint_limits(suction_robot):
+    from scipy.spatial.transform import Rotation
+    from scenarios.pick_session import PARK_Q_RAD
+    # a suction pre-grasp tilted 48 degrees over the bin (dense seed 7), seen from the parked arm
+    T = make_T(Rotation.from_rotvec([2.5677, 0.2067, 1.0301]).as_matrix(), [0.3814, 0.0237, 0.1345])
+    q = suction_robot.solve_ik(T, PARK_Q_RAD)
+    assert q is not None
+    assert np.all(q >= suction_robot.lower_rad - 1e-6) and np.all(q <= suction_robot.upper_rad + 1e-6)
+    T_got = suction_robot.fk_tcp(q)
+    assert np.linalg.norm(T_got[:3, 3] - T[:3, 3]) < 5e-4
+
+
 def test_ompl_path_timed_by_ruckig_is_collision_free_and_within_limits(suction_robot):
     spec = BinSpec()
     m = get_part("box_housing")
