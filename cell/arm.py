@@ -116,12 +116,22 @@ class Arm:
                     T = self.T_world_tcp()
                     dp = np.linalg.norm(T[:3, 3] - T_world_tcp[:3, 3])
                     dr = rotation_angle_rad(T[:3, :3], T_world_tcp[:3, :3])
+                    q = self._nearest_turn(q, seed)
                     in_limits = np.all(q >= self.lower_rad - 1e-6) and np.all(q <= self.upper_rad + 1e-6)
                     if dp < tol_m and dr < tol_rad and in_limits:
                         return q
         finally:
             self._reset_q(saved)
         return None
+
+    def _nearest_turn(self, q_rad: np.ndarray, near_rad: np.ndarray) -> np.ndarray:
+        """(6,) ``q_rad`` with each joint that can turn more than once (the xArm6's +-360 degree
+        joints) moved by whole turns to the same pose nearest ``near_rad``, where that is within
+        its limits; a wrist at +300 degrees is the same as at -60 degrees, and far from the seed."""
+        turns = np.round((np.asarray(near_rad, float) - q_rad) / (2 * np.pi))
+        moved = q_rad + 2 * np.pi * turns
+        ok = (self.upper_rad - self.lower_rad > 2 * np.pi) & (moved >= self.lower_rad) & (moved <= self.upper_rad)
+        return np.where(ok, moved, q_rad)
 
     def _ik_attempt(self, pos: np.ndarray, quat: np.ndarray, q_start: np.ndarray, null_space: bool) -> np.ndarray:
         """(6,) joints of three chained IK solves from ``q_start``; the arm is left there (for FK)."""

@@ -99,7 +99,8 @@ def test_ik_finds_a_steep_approach_whose_plain_solutions_break_the_joint_limits(
     T = make_T(Rotation.from_rotvec([2.5677, 0.2067, 1.0301]).as_matrix(), [0.3814, 0.0237, 0.1345])
     q = suction_robot.solve_ik(T, PARK_Q_RAD)
     assert q is not None
-    assert np.all(q >= suction_robot.lower_rad - 1e-6) and np.all(q <= suction_robot.upper_rad + 1e-6)
+    lo, hi = joint_limits(suction_robot)  # the planning bounds: the +-360 degree joints within +-180
+    assert np.all(q >= lo - 1e-6) and np.all(q <= hi + 1e-6)
     T_got = suction_robot.fk_tcp(q)
     assert np.linalg.norm(T_got[:3, 3] - T[:3, 3]) < 5e-4
 
