@@ -100,9 +100,9 @@ class Arm:
 
         PyBullet's damped least-squares IK with 100 iterations, restarted from the seed and then
         from random configurations; a solution must be within limits and tolerance. When none is,
-        the same restarts run PyBullet's null-space IK, which keeps the joints inside their limits:
-        near the edge of the workspace (a steep approach over the far side of the bin) the plain
-        solver's answers lay outside them.
+        the same restarts run PyBullet's null-space IK, which keeps the joints inside their limits
+        (for suction approaches tilted about 50 degrees over the bin the plain solver's answers lay
+        outside them). The +-360 degree joints are returned at the turn nearest the seed.
         """
         saved = self.q()
         seed = saved if q_seed is None else np.asarray(q_seed, float)
@@ -126,8 +126,8 @@ class Arm:
 
     def _nearest_turn(self, q_rad: np.ndarray, near_rad: np.ndarray) -> np.ndarray:
         """(6,) ``q_rad`` with each joint that can turn more than once (the xArm6's +-360 degree
-        joints) moved by whole turns to the same pose nearest ``near_rad``, where that is within
-        its limits; a wrist at +300 degrees is the same as at -60 degrees, and far from the seed."""
+        joints) moved by whole turns to the angle nearest ``near_rad`` where that is within its
+        limits: a wrist at +300 degrees is the pose of one at -60 degrees, nearer a seed at 0."""
         turns = np.round((np.asarray(near_rad, float) - q_rad) / (2 * np.pi))
         moved = q_rad + 2 * np.pi * turns
         ok = (self.upper_rad - self.lower_rad > 2 * np.pi) & (moved >= self.lower_rad) & (moved <= self.upper_rad)

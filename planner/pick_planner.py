@@ -65,9 +65,9 @@ class PlanParams:
     full_plans: int = 12
     full_plans_per_candidate: int = 4
     ik_misses: int = 48
-    """Grasps whose pre-grasp has no IK (out of the arm's reach, about 10 ms each) do not count
-    against the two limits above, up to this many per plan: they had used up a dense frame's plans
-    while reachable grasps waited."""
+    """Grasps whose pre-grasp gets no IK solution (out of reach or of the joint limits; 10-50 ms
+    each) do not count against the two limits above, up to this many per plan: they had used up a
+    dense frame's plans while other grasps waited."""
     clearance_cap_m: float = 0.02
     w_conf: float = 0.3
     w_quality: float = 0.2
