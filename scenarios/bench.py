@@ -48,10 +48,21 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
     }
 
 
+def _phase_medians(rows: list[dict]) -> dict:
+    """{tool: {phase: median wall seconds}} over the picks' ``execute_phases`` (free motion, grasp,
+    lift, transfer, settle; a pick that stopped early has fewer)."""
+    phases: dict = {}
+    for r in rows:
+        for phase, s in (r.get("execute_phases") or {}).items():
+            phases.setdefault(r["tool"], {}).setdefault(phase, []).append(s)
+    return {tool: {ph: statistics.median(v) for ph, v in sorted(d.items())} for tool, d in sorted(phases.items())}
+
+
 def bench_pick(scenario: str = "dense", picks: int = 10, seed: int = 0, refiner: str = "oracle") -> dict:
     """Median wall time per pick and per stage over ``picks`` picks (scenes of ``scenario`` from
-    ``seed`` on, as many as needed), picks per minute on this process's one core, and the median
-    wall time of a whole scene session (build + settle + every pick)."""
+    ``seed`` on, as many as needed), per tool the median of each phase of the execute stage,
+    picks per minute on this process's one core, and the median wall time of a whole scene session
+    (build + settle + every pick)."""
     from scenarios.live_refiner import pick_refiner
     from scenarios.pick_session import pick_scene
 
@@ -73,6 +84,7 @@ def bench_pick(scenario: str = "dense", picks: int = 10, seed: int = 0, refiner:
         "scenario": s.name, "refiner": refiner, "picks": len(rows), "scenes": k,
         "pick_s_median": med,
         "stage_s_median": {st: statistics.median(r["seconds"].get(st, 0.0) for r in rows) for st in stages},
+        "execute_phase_s_median": _phase_medians(rows),
         "picks_per_minute_one_core": 60.0 / med if per_pick else 0.0,
         "scene_session_s_median": statistics.median(scene_s) if scene_s else float("nan"),
         "success_share": sum(r["success"] for r in rows) / max(len(rows), 1),

@@ -3,6 +3,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 
 def run(*args, **kw):
     return subprocess.run([sys.executable, "-m", "scenarios.cli", *args], capture_output=True, text=True, **kw)
@@ -43,3 +45,17 @@ def test_bench_scene_times_the_pile_simulation_apart_from_the_cached_build():
     out = json.loads(r.stdout)
     assert out["pile_simulation_s_median"] > 0 and out["scene_build_from_settled_pile_s_median"] > 0
     assert out["settle_steps_median"] > 0 and out["parts_median"] == 12
+
+
+def test_bench_pick_times_a_pick_by_stage_and_execute_phase():
+    r = run("bench", "pick", "--scenario", "sparse", "--picks", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["picks"] == 1 and out["scenario"] == "sparse" and out["refiner"] == "oracle"
+    stages = out["stage_s_median"]
+    assert {"render", "propose", "refine", "plan", "execute"} <= set(stages)
+    assert sum(stages.values()) == pytest.approx(out["pick_s_median"], rel=1e-6)
+    assert out["picks_per_minute_one_core"] == pytest.approx(60 / out["pick_s_median"])
+    (tool, phases), = out["execute_phase_s_median"].items()  # one pick, one tool
+    assert tool in ("suction", "jaw") and phases["grasp"] > 0
+    assert sum(phases.values()) <= stages["execute"] + 1e-6  # the phases are parts of the stage
