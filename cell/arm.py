@@ -56,8 +56,10 @@ class Arm:
         self.lower_rad = np.array([i[8] for i in info])
         self.upper_rad = np.array([i[9] for i in info])
         self._movable = [j for j in range(p.getNumJoints(self.body)) if p.getJointInfo(self.body, j)[2] != p.JOINT_FIXED]
-        self._movable_limits = ([p.getJointInfo(self.body, j)[8] for j in self._movable],
-                                [p.getJointInfo(self.body, j)[9] for j in self._movable])
+        lo, hi = ([p.getJointInfo(self.body, j)[k] for j in self._movable] for k in (8, 9))
+        self._null_space_bounds = dict(lowerLimits=lo, upperLimits=hi, jointRanges=[b - a for a, b in zip(lo, hi)])
+        """Null-space IK bounds, one entry per movable joint (the jaw's fingers too)."""
+        self._turns_freely = self.upper_rad - self.lower_rad > 2 * np.pi
         self.max_force_n = np.array([i[10] for i in info]) * 2.0
         self.max_velocity_rad_s = np.array([i[11] for i in info])
         for j in range(-1, p.getNumJoints(self.body)):
@@ -130,21 +132,19 @@ class Arm:
         limits: a wrist at +300 degrees is the pose of one at -60 degrees, nearer a seed at 0."""
         turns = np.round((np.asarray(near_rad, float) - q_rad) / (2 * np.pi))
         moved = q_rad + 2 * np.pi * turns
-        ok = (self.upper_rad - self.lower_rad > 2 * np.pi) & (moved >= self.lower_rad) & (moved <= self.upper_rad)
+        ok = self._turns_freely & (moved >= self.lower_rad) & (moved <= self.upper_rad)
         return np.where(ok, moved, q_rad)
 
     def _ik_attempt(self, pos: np.ndarray, quat: np.ndarray, q_start: np.ndarray, null_space: bool) -> np.ndarray:
         """(6,) joints of three chained IK solves from ``q_start``; the arm is left there (for FK)."""
         p, q = self.world.p, q_start
         fingers = {j: p.getJointState(self.body, j)[0] for j in self.finger_joints}
-        lo, hi = self._movable_limits
         for _ in range(3):
             self._reset_q(q)
             limits = {}
-            if null_space:  # one entry per movable joint (the jaw's fingers too); rest pose: where it is
+            if null_space:  # rest pose: where the attempt is
                 rest = {**dict(zip(ARM_JOINTS, q)), **fingers}
-                limits = dict(lowerLimits=lo, upperLimits=hi, jointRanges=[b - a for a, b in zip(lo, hi)],
-                              restPoses=[rest[j] for j in self._movable])
+                limits = dict(self._null_space_bounds, restPoses=[rest[j] for j in self._movable])
             sol = p.calculateInverseKinematics(self.body, self.tcp_link, pos.tolist(), quat.tolist(),
                                                maxNumIterations=100, residualThreshold=1e-6, **limits)
             q = np.array(sol[:6])
