@@ -32,6 +32,9 @@ EDGE_OWNED_M = 0.004
 points inside a segment belong to its estimate, whatever their distance."""
 TABLE_TOP_M = -0.011
 """World z of the table top the bin and tray stand on (just under the bin floor slab)."""
+RESTING_GAP_M = 0.004
+"""Surfaces this close count as touching for :meth:`CollisionScene.resting_on` (the estimated
+surfaces are sampled about 5 mm apart)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,6 +133,27 @@ class CollisionScene:
         m.registerObjects(objs)
         m.setup()
         return m
+
+    def resting_on(self, key: int, gap_m: float = RESTING_GAP_M) -> list[int]:
+        """Keys of the other estimated parts that lie on part ``key`` from above: their surface comes
+        within ``gap_m`` of its surface only above its centre, and their own centre lies higher than
+        every such contact (a part resting on or leaning against the top of ``key``, which a lift of
+        ``key`` would carry or drag along; parts side by side on the floor touch it lower down).
+        Estimated surfaces only (400 samples per part, world z up)."""
+        if ("resting_on", key) not in self._managers:
+            own, T_key = self._surface[key], self.parts[key].T_world_part
+            tree = cKDTree(own)
+            reach = float(np.max(np.linalg.norm(own - T_key[:3, 3], axis=1))) + gap_m
+            out = []
+            for k, e in self.parts.items():
+                if k == key or np.linalg.norm(e.T_world_part[:3, 3] - T_key[:3, 3]) > reach + e.model.diameter_m / 2:
+                    continue
+                pts = self._surface[k]
+                touch = pts[tree.query(pts, distance_upper_bound=gap_m)[0] <= gap_m]
+                if len(touch) and touch[:, 2].min() > T_key[2, 3] and e.T_world_part[2, 3] > touch[:, 2].max():
+                    out.append(k)
+            self._managers[("resting_on", key)] = out
+        return self._managers[("resting_on", key)]
 
     def target_manager(self, key: int) -> fcl.DynamicAABBTreeCollisionManager:
         """A manager holding only the estimated pieces of part ``key``."""

@@ -61,6 +61,12 @@ class PlanParams:
     fingers, which the fingers would squeeze along with the target or take instead of it: such a
     grasp is tried only after every one without (scores lie in [0, 1]). Not a veto: in a dense pile
     it is often the only jaw grasp left, and refusing it ended scenes that picked on before."""
+    carry_penalty: float = 1.0
+    """Subtracted from the score of every grasp of a target that another estimated part lies on
+    (:meth:`planner.collision_scene.CollisionScene.resting_on`): lifting it lifts or drags that part
+    along, whose weight then shifts as the transfer accelerates (in the tenth session's dense runs
+    with true poses, suction grips lost in the transfer carried a second part through the whole
+    lift). Such targets are taken after the free ones, as a cell picks the top of a pile first."""
     candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 4
@@ -118,6 +124,8 @@ class GraspCheck:
     """The screened tool pose (before a jaw's back-off)."""
     pinches: bool = False
     """A jaw grasp with another estimated part between its open fingers (see ``PlanParams.pinch_penalty``)."""
+    carries: bool = False
+    """Another estimated part lies on the target from above (see ``PlanParams.carry_penalty``)."""
 
 
 @dataclasses.dataclass
@@ -171,6 +179,7 @@ class PickPlanner:
         P, robot = self.params, self.robot(tool)
         target = scene.target_manager(cand.key)
         neighbours = scene.obstacles(cand.key, include_static=False, include_cloud=False) if tool == "jaw" else None
+        carries = bool(scene.resting_on(cand.key))
         max_tilt, tilts, limit = ((P.wide_max_tilt_deg, P.wide_jaw_tilts_deg, P.wide_grasps_per_candidate) if wide
                                   else (P.max_tilt_deg, P.jaw_tilts_deg, P.grasps_per_candidate))
         out, cos_tilt = [], np.cos(np.radians(max_tilt))
@@ -187,7 +196,7 @@ class PickPlanner:
         for _, i, g, T in distinct_poses(placed, seen=skip)[:limit]:
             opening = min(g.width_m + 0.02, self.geometry.max_opening_m) if tool == "jaw" else 0.0
             robot.set_opening(opening)
-            check = GraspCheck(cand.key, tool, i, False, "screened", T_world_tcp=T)
+            check = GraspCheck(cand.key, tool, i, False, "screened", T_world_tcp=T, carries=carries)
             free, fingers_hit = False, False
             for back in ((0.002,) if tool == "suction" else P.jaw_backoffs_m):
                 T_back = along_z(T, -back)
@@ -217,7 +226,8 @@ class PickPlanner:
                     check.pinches = tool == "jaw" and self._pinches_neighbour(T, opening, neighbours)
                     check.score = (P.w_conf * cand.confidence + P.w_quality * g.quality
                                    + P.w_clear * max(check.clearance_m, 0.0) / P.clearance_cap_m
-                                   - (P.pinch_penalty if check.pinches else 0.0))
+                                   - (P.pinch_penalty if check.pinches else 0.0)
+                                   - (P.carry_penalty if carries else 0.0))
             out.append((check.score if check.ok else -1.0, check, T, g, opening))
         return out
 

@@ -43,7 +43,7 @@ def cmd_pick(args) -> int:
     picks = record["picks"]
     ok = sum(p["success"] for p in picks)
     print(f"{s.name} seed {args.seed} refiner {args.refiner}: {ok}/{len(picks)} picks succeeded, "
-          f"{time.perf_counter() - t0:.0f} s")
+          f"{record['shakes']} bin shakes, {time.perf_counter() - t0:.0f} s")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "pick_record.json").write_text(json.dumps(record, indent=1))

@@ -17,6 +17,7 @@ import numpy as np
 from cell import pose_metrics as pm
 from cell.arm import Arm
 from cell.bin import inside_inner_volume, zone_of
+from cell.bin_shake import shake_bin
 from cell.clutter import SettleParams, settle
 from cell.occupancy import occupancy
 from cell.part_catalog import get_part
@@ -41,6 +42,7 @@ PARK_Q_RAD = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
 """The arm swung to the side away from the tray, out of the camera's view while imaging."""
 TOOLS = {"suction": ("suction",), "jaw": ("jaw",), "auto": ("suction", "jaw")}
 MAX_CONSECUTIVE_FAILURES = 3
+MAX_SHAKES = 2
 PICK_SEGMENTS = (10, 20, 40, 64)
 """Segments the detector registers per pick (the largest first): the first count, and the next one
 whenever no grasp on those passes (a dense pile's largest segments are often all blocked); what is
@@ -132,12 +134,13 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "parts": len(remaining),
               "picks": [], "frames": [],
               "escaped": list(scene.pile.escaped)}
-    failures, k = 0, 0
+    failures, k, shakes = 0, 0, 0
     avoid: dict[str, np.ndarray] = {}
     memory = SegmentMemory()  # the detector refines what did not change since the last image
     try:
         while remaining and failures < MAX_CONSECUTIVE_FAILURES and (max_picks is None or k < max_picks):
-            sensor_seq, det_seq, plan_seq = np.random.SeedSequence([seed, k]).spawn(3)
+            # after a shake the same pick index is imaged again, from streams of its own
+            sensor_seq, det_seq, plan_seq = np.random.SeedSequence([seed, k] + [shakes] * bool(shakes)).spawn(3)
             plan_seed = int(plan_seq.generate_state(1)[0])
             sec = {}
             t0 = time.perf_counter()
@@ -184,12 +187,22 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 checks = checks + wide_checks
                 sec["plan"] += time.perf_counter() - t0
             cand_rows = _candidate_rows(props, gts, objs, T0, T_ref, conf, checks)
-            record["frames"].append({"pick_index": k, "candidates": cand_rows,
-                                     "segments_refined_from_memory": memory.recalled - recalled_before,
-                                     "wide_screening": wide})
+            frame_row = {"pick_index": k, "candidates": cand_rows,
+                         "segments_refined_from_memory": memory.recalled - recalled_before,
+                         "wide_screening": wide, "shaken": False}
+            record["frames"].append(frame_row)
             key = plan.key if plan is not None else (int(np.argmax(conf)) if len(conf) else -1)
             if key < 0:
                 break  # nothing detected at all: the scene ends without an attempt
+            if plan is None and shakes < MAX_SHAKES:  # nothing is reachable: shake the bin, image again
+                frame_row["shaken"] = True
+                t0 = time.perf_counter()
+                before = len(remaining)
+                remaining = _shake(scene, remaining)
+                frame_row.update(shake_s=time.perf_counter() - t0, shake_lost=before - len(remaining))
+                shakes += 1
+                avoid = {}  # the grasps that failed were on parts that have moved
+                continue
             prop = props[key]
             body = remaining[prop.gt_index]
             model = objs[prop.obj_id]
@@ -223,6 +236,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             if prop.mask is not None:
                 memory.forget(prop.mask)
             failures = 0 if ok else failures + 1
+            shakes = 0
             if plan is not None and not ok:
                 avoid[plan.tool] = np.vstack([avoid.get(plan.tool, np.zeros((0, 3))), plan.T_world_tcp[None, :3, 3]])
             k += 1
@@ -230,7 +244,25 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 break
     finally:
         planner.close()
+    record["shakes"] = sum(f["shaken"] for f in record["frames"])
     return record
+
+
+def _shake(scene: Scene, remaining: list[int]) -> list[int]:
+    """Shake the bin under the parts (:mod:`cell.bin_shake`); the parts still in the bin after it."""
+    try:
+        shake_bin(scene.world, remaining, scene.bin.T_world_bin[:3, :3])
+    except FloatingPointError:  # a blow-up: drop what broke, go on with the rest
+        pass
+    keep = []
+    for b in remaining:
+        pos = body_position(scene.world, b)
+        p_bin = transform_points(inv_T(scene.bin.T_world_bin), pos[None])
+        if np.all(np.isfinite(pos)) and bool(inside_inner_volume(scene.bin, p_bin, margin_m=0.02)[0]):
+            keep.append(b)
+        else:
+            scene.world.p.removeBody(b)
+    return keep
 
 
 def _segment_of_points(props, pixels: np.ndarray) -> np.ndarray:
@@ -306,6 +338,6 @@ def _candidate_rows(props, gts, objs, T0, T_ref, conf, checks) -> list[dict]:
                      "refined": {**err(T_ref[i]), "confidence": float(conf[i])},
                      "checks": [{"tool": c.tool, "grasp": c.grasp_index, "reason": c.reason,
                                  "clearance_mm": None if np.isnan(c.clearance_m) else float(c.clearance_m * 1e3),
-                                 "pinches": c.pinches}
+                                 "pinches": c.pinches, "carries": c.carries}
                                 for c in mine]})
     return rows

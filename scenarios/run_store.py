@@ -104,7 +104,8 @@ class RunStore:
                     int(p["success"]), p["cause"], p["te_mm"], p["re_deg"], p["adds_mm"], p["coarse_te_mm"],
                     p["coarse_re_deg"], p["confidence"], sec.get("render"), sec.get("propose"), sec.get("refine"),
                     sec.get("plan"), sec.get("execute"), record.get("sweep_value")))
-            for f in record["frames"]:
+            picked_frames = [f for f in record["frames"] if not f.get("shaken")]  # a shaken frame was imaged again
+            for f in picked_frames:
                 for c in f["candidates"]:
                     base = (refiner, scene_id, f["pick_index"], c["key"], c["part"])
                     passed = any(x["reason"] in ("ok", "screened") for x in c["checks"])
@@ -118,7 +119,7 @@ class RunStore:
                                     (*base, "checked", None, None, None, c["refined"]["confidence"], int(passed),
                                      ",".join(reasons)))
             for p in picks:  # the executed candidate of each pick
-                f = next(fr for fr in record["frames"] if fr["pick_index"] == p["pick_index"])
+                f = next(fr for fr in picked_frames if fr["pick_index"] == p["pick_index"])
                 key = p.get("candidate", -1)
                 if key >= 0:
                     c = f["candidates"][key]

@@ -178,3 +178,33 @@ def test_more_segments_are_registered_when_no_grasp_on_the_largest_passes(monkey
     assert [len(r) for r in rounds] == [4, 8]
     assert all(any(np.array_equal(a, b) for b in rounds[1]) for a in rounds[0])  # oracle poses: the same parts
     assert rec["picks"][0]["cause"] != "planning_rejection" and len(rec["frames"][0]["candidates"]) == 8
+
+
+def test_the_bin_is_shaken_when_nothing_is_reachable_and_the_pick_goes_on(monkeypatch, tmp_path):
+    """No plan on the first image: the bin is shaken, imaged again at the same pick index and
+    picked; a session that finds nothing even after MAX_SHAKES shakes ends with a planning rejection.
+    The run store keeps the frames that were picked from."""
+    from planner.pick_planner import PickPlanner
+    from scenarios import pick_session
+    from scenarios.live_refiner import pick_refiner
+    from scenarios.run_store import RunStore
+    from scenarios.spec import load_scenario
+
+    real_plan, shaken = PickPlanner.plan, []
+    real_shake = pick_session.shake_bin
+    monkeypatch.setattr(pick_session, "shake_bin", lambda *a, **k: shaken.append(1) or real_shake(*a, **k))
+    monkeypatch.setattr(PickPlanner, "plan", lambda self, *a, **k: (None, []) if not shaken else real_plan(self, *a, **k))
+    s = load_scenario("sparse")
+    rec = pick_session.pick_scene(s, 1, pick_refiner("oracle"), "auto", max_picks=1)
+    assert rec["shakes"] == 1 and [f["shaken"] for f in rec["frames"]] == [True, False]
+    assert [f["pick_index"] for f in rec["frames"]] == [0, 0] and rec["frames"][0]["shake_s"] > 0
+    assert len(rec["picks"]) == 1 and rec["picks"][0]["cause"] != "planning_rejection"
+    store = RunStore(tmp_path)
+    store.write_scene("oracle", 0, rec, 1.0)
+    assert [p["pick_index"] for p in store.picks()] == [0]
+    store.close()
+
+    monkeypatch.setattr(PickPlanner, "plan", lambda self, *a, **k: (None, []))
+    rec = pick_session.pick_scene(s, 1, pick_refiner("oracle"), "auto")
+    assert rec["shakes"] == pick_session.MAX_SHAKES and len(rec["frames"]) == pick_session.MAX_SHAKES + 1
+    assert [p["cause"] for p in rec["picks"]] == ["planning_rejection"]

@@ -304,3 +304,24 @@ def test_grasps_out_of_the_arms_reach_do_not_use_up_the_full_plans():
     far_ik = [c for c in checks if c.key == 0 and c.reason == "ik"]
     assert len(far_ik) > 4  # every far grasp was tried first (higher confidence), more than the 4 full plans
     assert plan is not None and plan.key == 1
+
+
+def test_a_part_lying_on_the_target_is_found_and_its_grasps_are_ranked_after_free_targets():
+    spec = BinSpec()
+    low, high, side = plain_box((60, 40, 20)), plain_box((40, 30, 10)), plain_box((40, 30, 40))
+    T_low = make_T(t=[0.42, 0.0, 0.010])
+    T_on = make_T(t=[0.42, 0.0, 0.0252])  # resting on its top face (the surfaces 0.2 mm apart)
+    T_side = make_T(t=[0.42, 0.0505, 0.020])  # a taller part beside it on the floor
+    on_top = CollisionScene(spec, [EstimatedPart(0, low, T_low), EstimatedPart(1, high, T_on)])
+    assert on_top.resting_on(0) == [1] and on_top.resting_on(1) == []
+    beside = CollisionScene(spec, [EstimatedPart(0, low, T_low), EstimatedPart(2, side, T_side)])
+    assert beside.resting_on(0) == [] and beside.resting_on(2) == []
+    planner = PickPlanner(spec.depth_m, spec.T_world_tray, np.zeros(6))
+    try:
+        rows = planner.screen(PlanCandidate(0, low, T_low, 1.0), "jaw", on_top, on_top.obstacles(exclude_key=0))
+        free = planner.screen(PlanCandidate(1, high, T_on, 0.0), "suction", on_top, on_top.obstacles(exclude_key=1))
+    finally:
+        planner.close()
+    carried = [c for _, c, _, _, _ in rows if c.ok]
+    assert carried and all(c.carries for c in carried)
+    assert max(c.score for c in carried) < 0 <= min(c.score for _, c, _, _, _ in free if c.ok)
