@@ -4,8 +4,10 @@ Every pick re-images the bin (the arm parked out of the camera's view), proposes
 (segments unchanged since the last image are refined from their remembered pose,
 :mod:`perception.segment_memory`), refines with the chosen refiner, plans (grasps, FCL, IK, OMPL,
 ruckig) and executes in physics; the
-judge names the outcome. The seed fixes the pile and, through per-pick streams, the sensor noise,
-the detector's segmentation failures and the planner's sampling.
+judge names the outcome. When no candidate passes, the bin is shaken (:mod:`cell.bin_shake`) and
+imaged again, up to ``MAX_SHAKES`` times before the pick is given up as a planning rejection.
+The seed fixes the pile and, through per-pick streams, the sensor noise, the detector's
+segmentation failures and the planner's sampling.
 """
 from __future__ import annotations
 
@@ -43,6 +45,8 @@ PARK_Q_RAD = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
 TOOLS = {"suction": ("suction",), "jaw": ("jaw",), "auto": ("suction", "jaw")}
 MAX_CONSECUTIVE_FAILURES = 3
 MAX_SHAKES = 2
+"""Shakes of the bin in a row without a pick attempt in between (parts against a wall or in a
+corner, where no grasp is free, are thrown off it; a pick attempt starts the count again)."""
 PICK_SEGMENTS = (10, 20, 40, 64)
 """Segments the detector registers per pick (the largest first): the first count, and the next one
 whenever no grasp on those passes (a dense pile's largest segments are often all blocked); what is
@@ -68,7 +72,8 @@ class PickRecord:
     coarse_re_deg: float
     confidence: float
     seconds: dict
-    """Wall time per stage: render, propose, refine, plan, execute (execute includes re-settling)."""
+    """Wall time per stage: render, propose, refine, plan, execute (execute includes re-settling and
+    the shakes of the bin before this pick; the stages of the images before a shake are counted too)."""
     facts: dict
     execute_phases: dict = dataclasses.field(default_factory=dict)
     """Wall time of the execution phases: free, grasp, lift, transfer (incl. release), settle."""
@@ -135,6 +140,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
               "picks": [], "frames": [],
               "escaped": list(scene.pile.escaped)}
     failures, k, shakes = 0, 0, 0
+    shaken_s: dict[str, float] = {}  # stage seconds of the images before a shake, counted in the pick after it
     avoid: dict[str, np.ndarray] = {}
     memory = SegmentMemory()  # the detector refines what did not change since the last image
     try:
@@ -200,6 +206,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 before = len(remaining)
                 remaining = _shake(scene, remaining)
                 frame_row.update(shake_s=time.perf_counter() - t0, shake_lost=before - len(remaining))
+                for stage, s_ in {**sec, "execute": frame_row["shake_s"]}.items():
+                    shaken_s[stage] = shaken_s.get(stage, 0.0) + s_
                 shakes += 1
                 avoid = {}  # the grasps that failed were on parts that have moved
                 continue
@@ -224,6 +232,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             remaining = _tidy(scene, remaining, (T_world_cam @ gts[prop.gt_index].T_cam_part)[:3, 3])
             phases = {**(rep.seconds if rep is not None else {}), "settle": time.perf_counter() - t1}
             sec["execute"] = time.perf_counter() - t0
+            sec = {stage: s_ + shaken_s.pop(stage, 0.0) for stage, s_ in sec.items()}
             row = cand_rows[key]
             p_bin = transform_points(inv_T(spec.T_world_bin), (T_world_cam @ gts[prop.gt_index].T_cam_part)[None, :3, 3])
             rec = PickRecord(k, model.name, model.family, str(zone_of(spec, p_bin)[0]), occupancy_before,
@@ -252,10 +261,16 @@ def _shake(scene: Scene, remaining: list[int]) -> list[int]:
     """Shake the bin under the parts (:mod:`cell.bin_shake`); the parts still in the bin after it."""
     try:
         shake_bin(scene.world, remaining, scene.bin.T_world_bin[:3, :3])
-    except FloatingPointError:  # a blow-up: drop what broke, go on with the rest
+    except FloatingPointError:  # a blow-up: what broke is dropped below, the rest goes on
         pass
+    return _in_bin(scene, remaining)
+
+
+def _in_bin(scene: Scene, bodies: list[int]) -> list[int]:
+    """The bodies still in the bin (centre within its inner volume grown by 2 cm, finite); the
+    others (picked into the tray, lost, or blown up) are removed from the world."""
     keep = []
-    for b in remaining:
+    for b in bodies:
         pos = body_position(scene.world, b)
         p_bin = transform_points(inv_T(scene.bin.T_world_bin), pos[None])
         if np.all(np.isfinite(pos)) and bool(inside_inner_volume(scene.bin, p_bin, margin_m=0.02)[0]):
@@ -304,21 +319,15 @@ def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, dept
 def _tidy(scene: Scene, remaining: list[int], centre_m: np.ndarray) -> list[int]:
     """Remove parts that are out of the bin (picked into the tray, or lost); let the pile settle
     again around ``centre_m`` (where the part was taken; the rest stays frozen meanwhile)."""
-    world, spec = scene.world, scene.bin
-    keep = []
-    for b in remaining:
-        p_bin = transform_points(inv_T(spec.T_world_bin), body_position(world, b)[None])
-        if bool(inside_inner_volume(spec, p_bin, margin_m=0.02)[0]):
-            keep.append(b)
-        else:
-            world.p.removeBody(b)
+    world = scene.world
+    keep = _in_bin(scene, remaining)
     if keep:
         near = [b for b in keep if np.linalg.norm(body_position(world, b) - centre_m) <= ACTIVE_RADIUS_M]
         try:
             with world.frozen([b for b in keep if b not in near]):
                 settle(world, near, SettleParams(timeout_s=0.6))
         except FloatingPointError:  # a blow-up (already judged sim_fault): drop what broke, go on
-            keep = [b for b in keep if np.all(np.isfinite(body_position(world, b))) or world.p.removeBody(b)]
+            keep = _in_bin(scene, keep)
     return keep
 
 
