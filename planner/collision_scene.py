@@ -78,6 +78,7 @@ class CollisionScene:
                          for e in parts}
         self.voxels_m, self.voxel_owner = self._unexplained_voxels(cloud_world_m, cloud_segment)
         self._managers: dict = {}  # the scene never changes: each manager is built once
+        self._resting: dict[int, list[int]] = {}  # and each answer of resting_on found once
 
     def _unexplained_voxels(self, cloud: np.ndarray | None, segment: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(V, 3) voxel centres of cloud points no estimate explains, and (V,) the key of the estimate
@@ -140,7 +141,7 @@ class CollisionScene:
         every such contact (a part resting on or leaning against the top of ``key``, which a lift of
         ``key`` would carry or drag along; parts side by side on the floor touch it lower down).
         Estimated surfaces only (400 samples per part, world z up)."""
-        if ("resting_on", key) not in self._managers:
+        if key not in self._resting:
             own, T_key = self._surface[key], self.parts[key].T_world_part
             tree = cKDTree(own)
             reach = float(np.max(np.linalg.norm(own - T_key[:3, 3], axis=1))) + gap_m
@@ -152,8 +153,8 @@ class CollisionScene:
                 touch = pts[tree.query(pts, distance_upper_bound=gap_m)[0] <= gap_m]
                 if len(touch) and touch[:, 2].min() > T_key[2, 3] and e.T_world_part[2, 3] > touch[:, 2].max():
                     out.append(k)
-            self._managers[("resting_on", key)] = out
-        return self._managers[("resting_on", key)]
+            self._resting[key] = out
+        return self._resting[key]
 
     def target_manager(self, key: int) -> fcl.DynamicAABBTreeCollisionManager:
         """A manager holding only the estimated pieces of part ``key``."""

@@ -66,7 +66,8 @@ class PlanParams:
     (:meth:`planner.collision_scene.CollisionScene.resting_on`): lifting it lifts or drags that part
     along, whose weight then shifts as the transfer accelerates (in the tenth session's dense runs
     with true poses, suction grips lost in the transfer carried a second part through the whole
-    lift). Such targets are taken after the free ones, as a cell picks the top of a pile first."""
+    lift). Such targets are taken after the free ones, as a cell picks the top of a pile first. In
+    the eleventh session's 22 table runs it changed the part taken in 3 runs, with no net gain."""
     candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 4
