@@ -26,9 +26,6 @@ HOME_Q_RAD = np.array([0.0, -0.6, -0.9, 0.0, 1.5, 0.0])
 FINGER_FRICTION = 1.2
 FINGER_SPINNING_FRICTION = 0.01
 """The jaw fingers' friction coefficients while they grip (see :meth:`Arm.set_finger_friction`)."""
-FINGER_COUPLING_FORCE_N = 200.0
-"""Largest force of the gear constraint that makes the two fingers travel equally (five times the
-grip force, so that one finger cannot give way while the other follows)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,12 +66,6 @@ class Arm:
             p.changeDynamics(self.body, j, linearDamping=0.0, angularDamping=0.0)
             # own group, so that sensing rays (mask SCENE_GROUP) pass through the arm and its tool
             p.setCollisionFilterGroupMask(self.body, j, ARM_GROUP, 0xFFFF)
-        if self.finger_joints:
-            # the fingers are one mechanism (a real parallel gripper's linkage): equal travel, so a
-            # gripped part cannot slide along the closing axis with one finger following it
-            left, right = self.finger_joints
-            gear = p.createConstraint(self.body, left, self.body, right, p.JOINT_GEAR, [0, 1, 0], [0, 0, 0], [0, 0, 0])
-            p.changeConstraint(gear, gearRatio=-1, erp=0.2, maxForce=FINGER_COUPLING_FORCE_N)
         self.set_finger_friction(True)
         self.set_q(HOME_Q_RAD)
 

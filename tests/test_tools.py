@@ -141,30 +141,3 @@ def test_the_open_jaw_lets_go_of_a_part_that_only_friction_keeps_on_a_finger(flo
     assert z_of(floor_world, body) < 0.05  # slid off the open finger to the floor
     info = floor_world.p.getDynamicsInfo(arm.body, arm.finger_joints[0])
     assert info[1] == pytest.approx(1.2)  # the fingers grip again afterwards
-
-
-def test_the_jaws_fingers_travel_together_so_a_part_cannot_slide_along_the_closing_axis(world):
-    """With the closing axis vertical, the part's weight pushes the lower finger outwards; two
-    independent force-limited fingers give way together with it, the coupled pair does not."""
-    arm, m = Arm(world, "jaw"), get_part("stepped_block")
-    jaw = ParallelJaw(arm)
-    # approach (tcp z) along world x, the closing axis (tcp y) straight up
-    T = make_T(np.column_stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), [0.50, 0.0, 0.30])
-    arm.set_q(arm.solve_ik(T))
-    world.p.setGravity(0, 0, 0)
-    jaw.set_opening(0.07)
-    body = spawn_part(world, m, arm.T_world_tcp() @ make_T(rot_x(np.pi / 2), [0, 0, 0.0]))
-    jaw.close()
-    world.p.setGravity(0, 0, -9.81)
-    q = arm.q()
-
-    def hold(steps):
-        for _ in range(steps):
-            jaw.hold()
-            arm._command(q, np.zeros(6))
-            world.step(1)
-
-    hold(120)  # the grip takes the load
-    z0 = z_of(world, body)
-    hold(960)  # 4 s: uncoupled, the part and both fingers creep down by about 1 mm/s
-    assert abs(z_of(world, body) - z0) < 1.5e-3
