@@ -145,8 +145,9 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     memory = SegmentMemory()  # the detector refines what did not change since the last image
     try:
         while remaining and failures < MAX_CONSECUTIVE_FAILURES and (max_picks is None or k < max_picks):
-            # after a shake the same pick index is imaged again, from streams of its own
-            sensor_seq, det_seq, plan_seq = np.random.SeedSequence([seed, k] + [shakes] * bool(shakes)).spawn(3)
+            # an image after a shake (same pick index) has streams of its own; without one, as ever
+            entropy = [seed, k, shakes] if shakes else [seed, k]
+            sensor_seq, det_seq, plan_seq = np.random.SeedSequence(entropy).spawn(3)
             plan_seed = int(plan_seq.generate_state(1)[0])
             sec = {}
             t0 = time.perf_counter()
