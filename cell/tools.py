@@ -198,11 +198,18 @@ class ParallelJaw:
         friction and the part's friction anchor off meanwhile: in the contact solver a part
         squeezed for seconds stays anchored to a finger after the grip opens (a c_clamp hung 11 cm
         above the tray on an open finger until the arm moved away), so only geometry, a part
-        hooked on a finger, can keep it there."""
+        hooked on a finger, can keep it there.
+
+        Bullet keeps the friction coefficient a contact point had when it was made, and points of a
+        persistent manifold that the narrow phase does not make anew survive a friction change (a
+        sleeve_long and a c_clamp hung on an open finger carrying their weight in friction with
+        the fingers' friction already 0). So the finger-part contacts are dropped for one step
+        first, and the ones made after it have no friction."""
         p = self.arm.world.p
         self.arm.set_finger_friction(False)
         if held_body >= 0:
             p.changeDynamics(held_body, -1, frictionAnchor=0)
+            self._drop_finger_contacts(held_body)
         try:
             self.open(duration_s=duration_s)
             self.arm.world.step(int(settle_s / self.arm.world.settings.time_step_s))
@@ -210,6 +217,16 @@ class ParallelJaw:
             self.arm.set_finger_friction(True)
             if held_body >= 0:
                 p.changeDynamics(held_body, -1, frictionAnchor=1)
+
+    def _drop_finger_contacts(self, body: int) -> None:
+        """Step once with collisions between the fingers and ``body`` off, which empties their
+        contact manifolds; collisions are back on afterwards."""
+        p = self.arm.world.p
+        for j in self.arm.finger_joints:
+            p.setCollisionFilterPair(self.arm.body, body, j, -1, 0)
+        self.arm.world.step(1)
+        for j in self.arm.finger_joints:
+            p.setCollisionFilterPair(self.arm.body, body, j, -1, 1)
 
     def hold(self) -> None:
         """Keep squeezing (call before moving while holding)."""

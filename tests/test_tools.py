@@ -141,3 +141,33 @@ def test_the_open_jaw_lets_go_of_a_part_that_only_friction_keeps_on_a_finger(flo
     assert z_of(floor_world, body) < 0.05  # slid off the open finger to the floor
     info = floor_world.p.getDynamicsInfo(arm.body, arm.finger_joints[0])
     assert info[1] == pytest.approx(1.2)  # the fingers grip again afterwards
+
+
+def test_the_release_starts_from_no_contact_made_while_gripping(floor_world, monkeypatch):
+    # Bullet keeps the friction a contact point was made with: a contact surviving from the grip
+    # kept a sleeve_long and a c_clamp hanging on an open, frictionless finger in pick scenes
+    from cell.part_model import build_part_model
+    from cell.part_pieces import box
+    m = build_part_model("test_box_30x40x30", "test", "matte", False, box((0.03, 0.04, 0.03)), 1000.0, [], [],
+                         (0.5, 0.5, 0.5, 1.0), {"builder": "test_box"})
+    arm = Arm(floor_world, "jaw")
+    jaw = ParallelJaw(arm)
+    T_tcp = down([0.40, 0.0, 0.25])
+    arm.set_q(arm.solve_ik(T_tcp))
+    jaw.set_opening(0.042)
+    body = spawn_part(floor_world, m, T_tcp)
+    jaw.close()
+    for _ in range(60):
+        jaw.hold()
+        floor_world.step(1)
+    assert len(floor_world.p.getContactPoints(arm.body, body)) > 0  # squeezed
+    step, seen = floor_world.step, []
+
+    def step_and_look(n=1):
+        for _ in range(n):
+            step(1)
+            seen.append(len(floor_world.p.getContactPoints(arm.body, body)))
+    monkeypatch.setattr(floor_world, "step", step_and_look)
+    jaw.release(body)
+    assert seen[0] == 0
+    assert z_of(floor_world, body) < 0.05
