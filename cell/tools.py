@@ -200,11 +200,11 @@ class ParallelJaw:
         above the tray on an open finger until the arm moved away), so only geometry, a part
         hooked on a finger, can keep it there.
 
-        Bullet keeps the friction coefficient a contact point had when it was made, and points of a
-        persistent manifold that the narrow phase does not make anew survive a friction change (a
-        sleeve_long and a c_clamp hung on an open finger carrying their weight in friction with
-        the fingers' friction already 0). So the finger-part contacts are dropped for one step
-        first, and the ones made after it have no friction."""
+        A contact made while the friction was on can keep it (Bullet stores a friction coefficient
+        with each contact point, and one that persists from step to step is not always made anew:
+        a sleeve_long and a c_clamp hung on an open finger whose friction read 0, carrying their
+        weight in friction). So the finger-part contacts are dropped for one step first, and the
+        ones made after it have no friction."""
         p = self.arm.world.p
         self.arm.set_finger_friction(False)
         if held_body >= 0:
