@@ -5,6 +5,8 @@ from cell.arm import Arm
 from cell.clutter import settle
 from cell.part_body import spawn_part
 from cell.part_catalog import get_part
+from cell.part_model import build_part_model
+from cell.part_pieces import box
 from cell.se3 import make_T, rot_x, rot_y
 from cell.tools import ParallelJaw, SuctionCup
 
@@ -19,6 +21,11 @@ def place(world, name, xy=(0.40, 0.0)):
     body = spawn_part(world, m, make_T(t=[xy[0], xy[1], m.extents_m[2] / 2 + 0.001]))
     settle(world, [body])
     return body
+
+
+def box_30x40x30():
+    return build_part_model("test_box_30x40x30", "test", "matte", False, box((0.03, 0.04, 0.03)), 1000.0, [], [],
+                            (0.5, 0.5, 0.5, 1.0), {"builder": "test_box"})
 
 
 def z_of(world, body):
@@ -122,10 +129,7 @@ def test_the_open_jaw_lets_go_of_a_part_that_only_friction_keeps_on_a_finger(flo
     # closing axis 75 degrees from horizontal: once the fingers open, the box lies on the lower
     # finger's face, a 15 degree slope that the fingers' gripping friction (1.2) holds it on (checked:
     # it stays 23 cm up); at the release only geometry may keep a part on a finger
-    from cell.part_model import build_part_model
-    from cell.part_pieces import box
-    m = build_part_model("test_box_30x40x30", "test", "matte", False, box((0.03, 0.04, 0.03)), 1000.0, [], [],
-                         (0.5, 0.5, 0.5, 1.0), {"builder": "test_box"})
+    m = box_30x40x30()
     arm = Arm(floor_world, "jaw")
     jaw = ParallelJaw(arm)
     T_tcp = down([0.40, 0.0, 0.25]) @ make_T(rot_x(np.radians(75)))
@@ -144,12 +148,9 @@ def test_the_open_jaw_lets_go_of_a_part_that_only_friction_keeps_on_a_finger(flo
 
 
 def test_the_release_starts_from_no_contact_made_while_gripping(floor_world, monkeypatch):
-    # Bullet keeps the friction a contact point was made with: a contact surviving from the grip
+    # a contact made while gripping can keep its friction in Bullet: one surviving from the grip
     # kept a sleeve_long and a c_clamp hanging on an open, frictionless finger in pick scenes
-    from cell.part_model import build_part_model
-    from cell.part_pieces import box
-    m = build_part_model("test_box_30x40x30", "test", "matte", False, box((0.03, 0.04, 0.03)), 1000.0, [], [],
-                         (0.5, 0.5, 0.5, 1.0), {"builder": "test_box"})
+    m = box_30x40x30()
     arm = Arm(floor_world, "jaw")
     jaw = ParallelJaw(arm)
     T_tcp = down([0.40, 0.0, 0.25])
