@@ -23,9 +23,21 @@ def place(world, name, xy=(0.40, 0.0)):
     return body
 
 
-def box_30x40x30():
-    return build_part_model("test_box_30x40x30", "test", "matte", False, box((0.03, 0.04, 0.03)), 1000.0, [], [],
-                            (0.5, 0.5, 0.5, 1.0), {"builder": "test_box"})
+def grip_box(world, T_tcp, hold_steps):
+    """A 30 x 40 x 30 mm box spawned between the jaw's fingers at ``T_tcp`` (1 mm from each 40 mm
+    face, so they close before it falls away), gripped and held; (arm, jaw, body, closed gap)."""
+    m = build_part_model("test_box_30x40x30", "test", "matte", False, box((0.03, 0.04, 0.03)), 1000.0, [], [],
+                         (0.5, 0.5, 0.5, 1.0), {"builder": "test_box"})
+    arm = Arm(world, "jaw")
+    jaw = ParallelJaw(arm)
+    arm.set_q(arm.solve_ik(T_tcp))
+    jaw.set_opening(0.042)
+    body = spawn_part(world, m, T_tcp)
+    gap = jaw.close()
+    for _ in range(hold_steps):
+        jaw.hold()
+        world.step(1)
+    return arm, jaw, body, gap
 
 
 def z_of(world, body):
@@ -129,17 +141,8 @@ def test_the_open_jaw_lets_go_of_a_part_that_only_friction_keeps_on_a_finger(flo
     # closing axis 75 degrees from horizontal: once the fingers open, the box lies on the lower
     # finger's face, a 15 degree slope that the fingers' gripping friction (1.2) holds it on (checked:
     # it stays 23 cm up); at the release only geometry may keep a part on a finger
-    m = box_30x40x30()
-    arm = Arm(floor_world, "jaw")
-    jaw = ParallelJaw(arm)
-    T_tcp = down([0.40, 0.0, 0.25]) @ make_T(rot_x(np.radians(75)))
-    arm.set_q(arm.solve_ik(T_tcp))
-    jaw.set_opening(0.042)  # 1 mm from each face: the fingers close before the box falls away
-    body = spawn_part(floor_world, m, T_tcp)
-    assert jaw.close() == pytest.approx(0.04, abs=0.003)
-    for _ in range(120):
-        jaw.hold()
-        floor_world.step(1)
+    arm, jaw, body, gap = grip_box(floor_world, down([0.40, 0.0, 0.25]) @ make_T(rot_x(np.radians(75))), 120)
+    assert gap == pytest.approx(0.04, abs=0.003)
     assert z_of(floor_world, body) > 0.2  # gripped
     jaw.release(body)
     assert z_of(floor_world, body) < 0.05  # slid off the open finger to the floor
@@ -150,17 +153,7 @@ def test_the_open_jaw_lets_go_of_a_part_that_only_friction_keeps_on_a_finger(flo
 def test_the_release_starts_from_no_contact_made_while_gripping(floor_world, monkeypatch):
     # a contact made while gripping can keep its friction in Bullet: one surviving from the grip
     # kept a sleeve_long and a c_clamp hanging on an open, frictionless finger in pick scenes
-    m = box_30x40x30()
-    arm = Arm(floor_world, "jaw")
-    jaw = ParallelJaw(arm)
-    T_tcp = down([0.40, 0.0, 0.25])
-    arm.set_q(arm.solve_ik(T_tcp))
-    jaw.set_opening(0.042)
-    body = spawn_part(floor_world, m, T_tcp)
-    jaw.close()
-    for _ in range(60):
-        jaw.hold()
-        floor_world.step(1)
+    arm, jaw, body, _ = grip_box(floor_world, down([0.40, 0.0, 0.25]), 60)
     assert len(floor_world.p.getContactPoints(arm.body, body)) > 0  # squeezed
     step, seen = floor_world.step, []
 
