@@ -41,26 +41,25 @@ def _shrink_convex(poly: np.ndarray, d: float) -> np.ndarray | None:
     OpenCV fills every pixel the outline touches; shrinking by half a pixel makes the fill count
     the cells whose centres lie inside, so areas come out unbiased.
     """
-    if len(poly) < 3:
+    K = len(poly)
+    if K < 3:
         return None
-    area2 = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    nxt = np.r_[1:K, 0]  # the next vertex (what np.roll(., -1) gives), by index: roll is slow
+    prev = np.r_[K - 1, 0:K - 1]  # the edge before each vertex
+    area2 = np.sum(poly[:, 0] * poly[nxt, 1] - poly[nxt, 0] * poly[:, 1])
     sign = 1.0 if area2 > 0 else -1.0
-    edges = np.roll(poly, -1, axis=0) - poly
+    edges = poly[nxt] - poly
     normals = sign * np.column_stack([edges[:, 1], -edges[:, 0]]) / np.maximum(np.linalg.norm(edges, axis=1), 1e-12)[:, None]
     # inward normal is -normals; each edge line moves by d inward: n . x = n . p - d
     n = -normals
     c = np.sum(n * poly, axis=1) + d
-    out = []
-    for i in range(len(poly)):
-        j = (i - 1) % len(poly)
-        A = np.array([n[j], n[i]])
-        if abs(np.linalg.det(A)) < 1e-12:
-            continue
-        out.append(np.linalg.solve(A, [c[j], c[i]]))
-    out = np.array(out)
-    if len(out) < 3:
+    A = np.stack([n[prev], n], axis=1)  # (K, 2, 2): the two offset lines meeting at each vertex
+    ok = np.abs(np.linalg.det(A)) >= 1e-12
+    if ok.sum() < 3:
         return None
-    area_out = np.sum(out[:, 0] * np.roll(out[:, 1], -1) - np.roll(out[:, 0], -1) * out[:, 1])
+    out = np.linalg.solve(A[ok], np.stack([c[prev], c], axis=1)[ok][..., None])[..., 0]
+    nxt = np.r_[1:len(out), 0]
+    area_out = np.sum(out[:, 0] * out[nxt, 1] - out[nxt, 0] * out[:, 1])
     return out if np.sign(area_out) == np.sign(area2) and abs(area_out) > 1e-9 else None
 
 

@@ -108,6 +108,13 @@ def at_rest(world, body: int) -> bool:
     return np.linalg.norm(lin) < REST_SPEED_M_S and np.linalg.norm(ang) < REST_SPIN_RAD_S
 
 
+def contact_bodies(p, body: int, link: int | None = None) -> set[int]:
+    """The bodies in contact with ``body`` (with its link ``link`` if given), from one contact query
+    of client ``p`` rather than one per other body."""
+    pts = p.getContactPoints(bodyA=body) if link is None else p.getContactPoints(bodyA=body, linkIndexA=link)
+    return {c[2] for c in pts}
+
+
 def clear_of(world, body: int, others, clearance_m: float) -> bool:
     """True when no link of ``body`` is within ``clearance_m`` of any body in ``others``."""
     return all(not world.p.getClosestPoints(body, o, clearance_m) for o in others)
@@ -152,14 +159,12 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
         else:
             jaw.hold()
 
-    def touching(a, b) -> bool:
-        return len(p.getContactPoints(a, b)) > 0
-
     def watch_approach():
-        if touching(arm.body, bin_body):
+        touched = contact_bodies(p, arm.body)
+        if bin_body in touched:
             rep.robot_bin_contact = True
         for b in part_bodies:
-            if b != target_body and b not in rep.robot_part_contacts and touching(arm.body, b):
+            if b != target_body and b not in rep.robot_part_contacts and b in touched:
                 rep.robot_part_contacts.append(b)
 
     steps = [0]
@@ -176,10 +181,9 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
             return cup.held_body if cup.held_body is not None else -1
         if jaw.opening_m() < 0.002:
             return -1
-        for b in part_bodies:  # between the fingers: touched by one and not fallen below the fingertips
-            if any(len(p.getContactPoints(arm.body, b, linkIndexA=j)) > 0 for j in arm.finger_joints):
-                return b
-        return -1
+        touched = set().union(*(contact_bodies(p, arm.body, j) for j in arm.finger_joints))
+        # between the fingers: touched by one and not fallen below the fingertips
+        return next((b for b in part_bodies if b in touched), -1)
 
     def follow(m: Motion, on_step, from_here: bool = False):
         q = m.q_rad

@@ -35,22 +35,33 @@ def inv_T(T: np.ndarray) -> np.ndarray:
 def T_from_pos_quat(pos_m, quat_xyzw) -> np.ndarray:
     """4x4 transform from a position (3,) in metres and a PyBullet quaternion (x, y, z, w).
 
-    Written out (not scipy's Rotation): this runs in the planner's validity checker."""
+    Written out (not scipy's Rotation), and built from one nested list: this runs in the planner's
+    validity checker, where element-wise assignment cost more than the arithmetic."""
     x, y, z, w = quat_xyzw
     n = x * x + y * y + z * z + w * w
     s = 2.0 / n if n > 0 else 0.0
-    T = np.empty((4, 4))
-    T[0, 0], T[0, 1], T[0, 2] = 1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)
-    T[1, 0], T[1, 1], T[1, 2] = s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)
-    T[2, 0], T[2, 1], T[2, 2] = s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)
-    T[:3, 3] = pos_m
-    T[3] = (0.0, 0.0, 0.0, 1.0)
-    return T
+    px, py, pz = pos_m
+    return np.array([[1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w), px],
+                     [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w), py],
+                     [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y), pz],
+                     [0.0, 0.0, 0.0, 1.0]], dtype=float)
 
 
 def pos_quat_from_T(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(position (3,), quaternion (x, y, z, w)) of a 4x4 transform."""
     return T[:3, 3].copy(), Rotation.from_matrix(T[:3, :3]).as_quat()
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of 3-vectors (..., 3): the same products and differences as ``np.cross`` (so
+    the same bits), without its axis handling, which costs more than the arithmetic for one vector
+    or the few hundred rows of an ICP step."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
 def transform_points(T_a_b: np.ndarray, p_b: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import dataclasses
+import functools
 import logging
 import os
 import sys
@@ -35,6 +36,22 @@ with _quiet_stdout():
     from pybullet_utils.bullet_client import BulletClient
 
 log = logging.getLogger(__name__)
+
+
+class CachedBulletClient(BulletClient):
+    """A BulletClient that binds each PyBullet function to its client once, not on every call.
+
+    ``BulletClient.__getattr__`` looks the function up, tests it with ``inspect.isbuiltin`` and
+    wraps it in a new ``functools.partial`` at every attribute access; the planner's validity
+    checker and the execution's contact queries make hundreds of thousands of such calls per pick.
+    The bound partial is the same call, kept in the instance dictionary after its first use.
+    """
+
+    def __getattr__(self, name):
+        attribute = super().__getattr__(name)
+        if name != "disconnect" and isinstance(attribute, functools.partial):
+            self.__dict__[name] = attribute
+        return attribute
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +87,7 @@ class World:
     def __init__(self, settings: PhysicsSettings | None = None):
         self.settings = settings or PhysicsSettings()
         with _quiet_stdout():
-            self.p = BulletClient(connection_mode=pybullet.DIRECT)
+            self.p = CachedBulletClient(connection_mode=pybullet.DIRECT)
         s = self.settings
         self.p.setGravity(0.0, 0.0, -s.gravity_m_s2)
         self.p.setPhysicsEngineParameter(

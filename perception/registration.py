@@ -13,6 +13,7 @@ import dataclasses
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cell.se3 import cross3
 from cell.symmetry import axis_permutation_rotations
 from perception.object_model import ObjectModel
 
@@ -70,7 +71,7 @@ def point_to_plane_step(src: np.ndarray, normals: np.ndarray, dst: np.ndarray, w
     c = src.mean(axis=0)
     q = src - c
     sw = np.sqrt(weights)[:, None]
-    A = np.hstack([np.cross(q, normals), normals]) * sw
+    A = np.hstack([cross3(q, normals), normals]) * sw
     b = -np.einsum("ij,ij->i", src - dst, normals) * sw[:, 0]
     H = A.T @ A
     x = np.linalg.solve(H + 1e-6 * np.trace(H) / 6 * np.eye(6) + 1e-12 * np.eye(6), A.T @ b)

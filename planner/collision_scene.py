@@ -77,6 +77,7 @@ class CollisionScene:
         self._surface = {e.key: transform_points(e.T_world_part, e.model.sample_surface(400, np.random.default_rng(0)))
                          for e in parts}
         self.voxels_m, self.voxel_owner = self._unexplained_voxels(cloud_world_m, cloud_segment)
+        self._voxel_objects = [_box_object(np.full(3, VOXEL_M / 2), c) for c in self.voxels_m]  # shared, static
         self._managers: dict = {}  # the scene never changes: each manager is built once
         self._resting: dict[int, list[int]] = {}  # and each answer of resting_on found once
 
@@ -126,10 +127,9 @@ class CollisionScene:
             for k, o in self.part_objects.items():
                 if k != exclude_key:
                     objs += o
-        half = np.full(3, VOXEL_M / 2)
-        for c, owner in zip(self.voxels_m, self.voxel_owner) if include_cloud else ():
-            if exclude_key is None or owner != exclude_key:
-                objs.append(_box_object(half, c))
+        if include_cloud:
+            objs += [o for o, owner in zip(self._voxel_objects, self.voxel_owner)
+                     if exclude_key is None or owner != exclude_key]
         m = fcl.DynamicAABBTreeCollisionManager()
         m.registerObjects(objs)
         m.setup()

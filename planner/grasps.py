@@ -21,7 +21,7 @@ from cell.arm_urdf import ToolGeometry
 from cell.cache import cache_dir
 from cell.part_body import spawn_part
 from cell.part_model import PartModel
-from cell.se3 import make_T
+from cell.se3 import cross3, make_T
 from cell.symmetry import rotation_T
 from cell.tools import JawParams, SuctionParams
 from cell.world import PhysicsSettings, World
@@ -198,9 +198,10 @@ def jaw_approaches(T_world_tcp: np.ndarray, offsets_deg) -> list[np.ndarray]:
         return []
     z /= np.linalg.norm(z)
     out = []
+    y_z = cross3(y, z)
     for a in np.radians(offsets_deg):
-        za = np.cos(a) * z + np.sin(a) * np.cross(y, z)
-        out.append(make_T(np.column_stack([np.cross(y, za), y, za]), T_world_tcp[:3, 3]))
+        za = np.cos(a) * z + np.sin(a) * y_z
+        out.append(make_T(np.column_stack([cross3(y, za), y, za]), T_world_tcp[:3, 3]))
     return out
 
 

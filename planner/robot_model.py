@@ -13,7 +13,7 @@ import fcl
 import numpy as np
 import trimesh
 
-from cell.arm import Arm
+from cell.arm import ARM_JOINTS, Arm
 from cell.arm_urdf import ToolGeometry
 from cell.se3 import T_from_pos_quat, make_T
 from cell.world import PhysicsSettings, World
@@ -33,8 +33,8 @@ def _mesh_bvh(path: str) -> fcl.BVHModel:
 
 
 def fcl_transform(T: np.ndarray) -> fcl.Transform:
-    """An FCL transform from a 4x4 matrix."""
-    return fcl.Transform(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+    """An FCL transform from a 4x4 matrix (``fcl.Transform`` copies its arguments into new arrays)."""
+    return fcl.Transform(T[:3, :3], T[:3, 3])
 
 
 def convex_geometry(vertices: np.ndarray, faces: np.ndarray) -> fcl.Convex:
@@ -139,7 +139,10 @@ class RobotModel:
     def place(self, q_rad: np.ndarray) -> None:
         """Move the collision objects to configuration ``q_rad``."""
         p = self.world.p
-        self.arm._reset_q(q_rad)
+        # one call for the six joints (half the cost of six; this runs for every state OMPL checks).
+        # Only here, in the planning client: in the physics world it changed later steps slightly
+        p.resetJointStatesMultiDof(self.arm.body, list(ARM_JOINTS), targetValues=[[float(v)] for v in q_rad],
+                                   targetVelocities=[[0.0]] * 6)
         states = p.getLinkStates(self.arm.body, list(PLANNED_ARM_LINKS) + [self.arm.tcp_link],
                                  computeForwardKinematics=True)
         T_link = {link: T_from_pos_quat(s[0], s[1]) for link, s in zip(PLANNED_ARM_LINKS, states)}

@@ -51,3 +51,13 @@ def test_occupancy_of_a_flat_box_is_its_footprint():
     m = get_part("stepped_block")  # footprint 50 x 32 mm lying flat
     occ = occupancy(spec, [(m, make_T(t=[0.0, 0.0, 0.02]))], cell_m=0.001)
     assert occ == pytest.approx(0.05 * 0.032 / 0.04, rel=0.05)
+
+
+def test_a_polygon_shrinks_by_its_offset_on_every_side_and_a_sliver_vanishes():
+    from cell.occupancy import _shrink_convex
+
+    square = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]])
+    for poly in (square, square[::-1]):  # either winding
+        out = _shrink_convex(poly, 0.5)
+        assert sorted(map(tuple, np.round(out, 12))) == [(0.5, 0.5), (0.5, 3.5), (3.5, 0.5), (3.5, 3.5)]
+    assert _shrink_convex(np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 0.8], [0.0, 0.8]]), 0.5) is None

@@ -43,3 +43,24 @@ def test_a_frozen_body_stays_put_even_when_it_was_moving(world):
         assert np.allclose(pos, [0, 0, 1], atol=1e-9) and np.allclose(quat, [0, 0, 0, 1], atol=1e-9)
     assert p.getDynamicsInfo(body, -1)[0] == pytest.approx(1.0)
     assert np.allclose(p.getBaseVelocity(body)[0], 0.0)
+
+
+def test_the_cached_client_binds_each_function_to_its_own_world():
+    with World() as a, World() as b:
+        a.p.createMultiBody(1.0, a.p.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.02))
+        for _ in range(2):  # the second call is the cached function
+            assert a.p.getNumBodies() == 1 and b.p.getNumBodies() == 0
+        assert "getNumBodies" in vars(a.p) and vars(a.p)["getNumBodies"].keywords == {"physicsClientId": a.p._client}
+
+
+def test_contact_bodies_lists_what_touches_a_body_from_one_query(world):
+    from cell.pick_execution import contact_bodies
+
+    p = world.p
+    floor = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[1, 1, 0.1]), basePosition=[0, 0, -0.1])
+    box = [p.createMultiBody(1, p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05] * 3), basePosition=[x, 0, 0.049])
+           for x in (0.0, 0.3)]
+    world.step(5)
+    assert contact_bodies(p, floor) == set(box)
+    assert contact_bodies(p, box[0]) == {floor} == contact_bodies(p, box[1])
+    assert all(bool(p.getContactPoints(floor, b)) for b in box)
