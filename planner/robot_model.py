@@ -127,9 +127,16 @@ class RobotModel:
         self.tool_manager.setup()
 
     # -- kinematics -----------------------------------------------------------------------------
+    def _set_joints(self, q_rad: np.ndarray) -> None:
+        """Set the six joints (velocities 0) in one call: half the cost of six, and this runs for
+        every state OMPL checks. Only in this client: in the physics world the one-call reset
+        changed later steps slightly, so :class:`cell.arm.Arm` keeps one call per joint."""
+        self.world.p.resetJointStatesMultiDof(self.arm.body, list(ARM_JOINTS), targetValues=[[float(v)] for v in q_rad],
+                                              targetVelocities=[[0.0]] * 6)
+
     def fk_tcp(self, q_rad: np.ndarray) -> np.ndarray:
         """4x4 world pose of the TCP at joint positions ``q_rad``."""
-        self.arm._reset_q(q_rad)
+        self._set_joints(q_rad)
         return self.arm.T_world_tcp()
 
     def solve_ik(self, T_world_tcp: np.ndarray, q_seed: np.ndarray, restarts: int = 3) -> np.ndarray | None:
@@ -139,10 +146,7 @@ class RobotModel:
     def place(self, q_rad: np.ndarray) -> None:
         """Move the collision objects to configuration ``q_rad``."""
         p = self.world.p
-        # one call for the six joints (half the cost of six; this runs for every state OMPL checks).
-        # Only here, in the planning client: in the physics world it changed later steps slightly
-        p.resetJointStatesMultiDof(self.arm.body, list(ARM_JOINTS), targetValues=[[float(v)] for v in q_rad],
-                                   targetVelocities=[[0.0]] * 6)
+        self._set_joints(q_rad)
         states = p.getLinkStates(self.arm.body, list(PLANNED_ARM_LINKS) + [self.arm.tcp_link],
                                  computeForwardKinematics=True)
         T_link = {link: T_from_pos_quat(s[0], s[1]) for link, s in zip(PLANNED_ARM_LINKS, states)}
