@@ -108,9 +108,10 @@ def at_rest(world, body: int) -> bool:
     return np.linalg.norm(lin) < REST_SPEED_M_S and np.linalg.norm(ang) < REST_SPIN_RAD_S
 
 
-def contact_bodies(p, body: int, link: int | None = None) -> set[int]:
+def contact_bodies(world, body: int, link: int | None = None) -> set[int]:
     """The bodies in contact with ``body`` (with its link ``link`` if given), from one contact query
-    of client ``p`` rather than one per other body."""
+    rather than one per other body."""
+    p = world.p
     pts = p.getContactPoints(bodyA=body) if link is None else p.getContactPoints(bodyA=body, linkIndexA=link)
     return {c[2] for c in pts}
 
@@ -160,7 +161,7 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
             jaw.hold()
 
     def watch_approach():
-        touched = contact_bodies(p, arm.body)
+        touched = contact_bodies(world, arm.body)
         if bin_body in touched:
             rep.robot_bin_contact = True
         for b in part_bodies:
@@ -181,7 +182,7 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
             return cup.held_body if cup.held_body is not None else -1
         if jaw.opening_m() < 0.002:
             return -1
-        touched = set().union(*(contact_bodies(p, arm.body, j) for j in arm.finger_joints))
+        touched = set().union(*(contact_bodies(world, arm.body, j) for j in arm.finger_joints))
         # between the fingers: touched by one and not fallen below the fingertips
         return next((b for b in part_bodies if b in touched), -1)
 

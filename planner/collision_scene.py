@@ -7,6 +7,7 @@ left out: the tool must touch it). FCL has no margin, so clearance comes from a 
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import fcl
 import numpy as np
@@ -77,7 +78,6 @@ class CollisionScene:
         self._surface = {e.key: transform_points(e.T_world_part, e.model.sample_surface(400, np.random.default_rng(0)))
                          for e in parts}
         self.voxels_m, self.voxel_owner = self._unexplained_voxels(cloud_world_m, cloud_segment)
-        self._voxel_objects = [_box_object(np.full(3, VOXEL_M / 2), c) for c in self.voxels_m]  # shared, static
         self._managers: dict = {}  # the scene never changes: each manager is built once
         self._resting: dict[int, list[int]] = {}  # and each answer of resting_on found once
 
@@ -109,6 +109,11 @@ class CollisionScene:
             return np.zeros((0, 3)), np.zeros(0, int)
         cells, idx = np.unique(np.floor(pts / VOXEL_M).astype(int), axis=0, return_index=True)
         return (cells + 0.5) * VOXEL_M, near[idx]
+
+    @functools.cached_property
+    def _voxel_objects(self) -> list[fcl.CollisionObject]:
+        """One FCL box per voxel, built on first use and shared by every obstacle manager (static)."""
+        return [_box_object(np.full(3, VOXEL_M / 2), c) for c in self.voxels_m]
 
     def obstacles(self, exclude_key: int | None = None, include_parts: bool = True,
                   include_static: bool = True, include_cloud: bool = True) -> fcl.DynamicAABBTreeCollisionManager:

@@ -20,6 +20,8 @@ from cell.world import PhysicsSettings, World
 
 PLANNED_ARM_LINKS = (2, 3, 4, 5, 6)
 """Links that can reach the bin (the base and link 1 stay beside the robot's foot)."""
+_JOINT_LIST, _ZERO_VELOCITIES = list(ARM_JOINTS), [[0.0]] * len(ARM_JOINTS)
+"""The arguments of every joint reset in the planning client that do not change."""
 
 
 @functools.lru_cache(maxsize=None)
@@ -131,8 +133,8 @@ class RobotModel:
         """Set the six joints (velocities 0) in one call: half the cost of six, and this runs for
         every state OMPL checks. Only in this client: in the physics world the one-call reset
         changed later steps slightly, so :class:`cell.arm.Arm` keeps one call per joint."""
-        self.world.p.resetJointStatesMultiDof(self.arm.body, list(ARM_JOINTS), targetValues=[[float(v)] for v in q_rad],
-                                              targetVelocities=[[0.0]] * 6)
+        self.world.p.resetJointStatesMultiDof(self.arm.body, _JOINT_LIST, targetValues=[[float(v)] for v in q_rad],
+                                              targetVelocities=_ZERO_VELOCITIES)
 
     def fk_tcp(self, q_rad: np.ndarray) -> np.ndarray:
         """4x4 world pose of the TCP at joint positions ``q_rad``."""

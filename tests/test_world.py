@@ -61,6 +61,6 @@ def test_contact_bodies_lists_what_touches_a_body_from_one_query(world):
     box = [p.createMultiBody(1, p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05] * 3), basePosition=[x, 0, 0.049])
            for x in (0.0, 0.3)]
     world.step(5)
-    assert contact_bodies(p, floor) == set(box)
-    assert contact_bodies(p, box[0]) == {floor} == contact_bodies(p, box[1])
+    assert contact_bodies(world, floor) == set(box)
+    assert contact_bodies(world, box[0]) == {floor} == contact_bodies(world, box[1])
     assert all(bool(p.getContactPoints(floor, b)) for b in box)
