@@ -14,7 +14,9 @@ import torch
 
 from refiner.networks import NetConfig, RefinerNet
 
-FORMAT = "binpick-refiner-1"
+FORMAT = "binpick-refiner-2"
+"""Version of the network's inputs and layout; 2: normal-weighted correspondences over 256 camera-facing
+model points. A checkpoint of another version was trained on other features and is refused."""
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """The shipped weights: ``WEIGHTS_DIR / NAME.pt`` for every learned refiner."""
 
@@ -56,8 +58,11 @@ def load_checkpoint(path: Path) -> tuple[RefinerNet, dict]:
     except Exception as e:
         raise CheckpointError(f"checkpoint {path} is not a readable torch file ({type(e).__name__}); "
                               f"re-train it with 'binpick train'") from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+    if not isinstance(blob, dict) or not str(blob.get("format", "")).startswith("binpick-refiner-"):
         raise CheckpointError(f"checkpoint {path} is not a binpick refiner checkpoint (format {FORMAT})")
+    if blob["format"] != FORMAT:
+        raise CheckpointError(f"checkpoint {path} has format {blob['format']}, made for other input features than "
+                              f"this version's ({FORMAT}); re-train it with 'binpick train'")
     try:
         cfg = NetConfig(**blob["config"])
     except TypeError as e:

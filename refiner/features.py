@@ -10,14 +10,25 @@ reliability therefore weights point i in the pooled statistics instead (the desi
 "confidence-weighted correspondence"), while the softmax over model points j gives the soft
 neighbourhood alpha_ij = softmax_j(-||p_i - q_j||^2 / tau^2). The weight of point i is its sensor
 confidence times its agreement with the model, exp(-(d_i / tau)^2) with d_i its distance to the
-nearest model point: even at the true pose, often more than half of a dense pile's crop is
-neighbours, bin and floor, which unweighted pooled statistics average in. The
-``waveletkan-no-soft-corr`` ablation (hard neighbours, unweighted pooling) measures what it is
-worth: see the README's refiner table.
+nearest model point, times the agreement of its observed normal with the normal of the model
+surface it corresponds to (the paper's "normal stability"): even at the true pose, often more
+than half of a dense pile's crop is neighbours, bin and floor, which unweighted pooled statistics
+average in, and a neighbour's surface that passes near the model seldom has the model's normal
+there. The ``waveletkan-no-soft-corr`` ablation (hard neighbours, unweighted pooling) measures
+what it is worth: see the README's refiner table.
+
+Only model points that face the camera at the candidate pose take part in the correspondences: an
+observed point lies on a surface the camera sees, and on thin parts (brackets, clips) the nearest
+model point is otherwise often on the far face, whose plane is a wall-thickness away. How much the
+model side matters (a one-off check on one dense scene, 45 perturbed candidates at 7.4 mm / 3.3
+degrees, 12 point-to-plane steps on 128 crop points of the true instance alone, an oracle mask):
+128 model points over the whole surface left 4.0 mm / 7.1 degrees, the facing ones among them 2.3
+mm / 3.8 degrees, the facing ones among 512 (about 256, as used here) 2.0 mm / 2.0 degrees.
 """
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import torch
 
@@ -50,17 +61,54 @@ class CandidateInputs:
     """(B, 3) the camera centre in the candidate frame (-R^T t)."""
 
 
-def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, hard: bool = False):
-    """(alpha (B, K, Q), target (B, K, 3), nearest distance (B, K)) for points p (B, K, 3), q (B, Q, 3).
+UNSEEN_M2 = 1.0
+"""Squared distance (m^2) added to model points that cannot be seen, so no correspondence picks them."""
+NORMAL_SIGMA = 0.1
+"""Normal agreement exp(-(1 - n_obs . n_model) / sigma): 1 when parallel, 0.22 at 32 degrees, 0.007 at 60."""
 
-    ``hard`` replaces the softmax by the nearest neighbour (the no-soft-correspondence ablation).
+
+def facing_camera(c: "CandidateInputs") -> torch.Tensor:
+    """(B, Q) bool: model points whose outward normal faces the camera at the candidate pose."""
+    return ((c.camera_local[:, None] - c.model_points) * c.model_normals).sum(-1) > 0
+
+
+class Correspondences(NamedTuple):
+    """Soft correspondences of K observed points against Q model points, per candidate."""
+
+    alpha: torch.Tensor
+    """(B, K, Q) weights, each row summing to one."""
+    target: torch.Tensor
+    """(B, K, 3) the corresponding model position, sum_j alpha_ij q_j."""
+    target_normal: torch.Tensor
+    """(B, K, 3) sum_j alpha_ij n_j (not normalised; zero when no normals are given)."""
+    nearest_m: torch.Tensor
+    """(B, K) distance to the nearest (seen) model point, metres."""
+    d2_m2: torch.Tensor
+    """(B, K, Q) squared distances (m^2, UNSEEN_M2 added to unseen model points), without gradient."""
+
+
+def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, hard: bool = False,
+                         seen: torch.Tensor | None = None, q_normals: torch.Tensor | None = None) -> Correspondences:
+    """Eq. 2's soft neighbourhood for points p (B, K, 3) against model points q (B, Q, 3) and normals
+    q_normals (B, Q, 3); ``seen`` (B, Q) bool restricts it to those model points, ``hard`` replaces
+    the softmax by the nearest neighbour (the no-soft-correspondence ablation).
+
+    The distances carry no gradient (only tau is learned here); softmax_j(-|p_i - q_j|^2 / tau^2)
+    does not depend on |p_i|^2, so the logits are built from |q_j|^2 - 2 p_i . q_j in one product.
     """
-    d2 = torch.cdist(p, q).pow(2)
+    with torch.no_grad():
+        q2 = q.pow(2).sum(-1)
+        if seen is not None:
+            q2 = q2 + (~seen).to(q.dtype) * UNSEEN_M2
+        partial = torch.baddbmm(q2[:, None, :], p, q.transpose(1, 2), alpha=-2.0)  # |q|^2 - 2 p.q
+        d2 = (partial + p.pow(2).sum(-1, keepdim=True)).clamp_min_(0.0)
     if hard:
         alpha = torch.nn.functional.one_hot(d2.argmin(dim=-1), q.shape[1]).to(p.dtype)
     else:
-        alpha = torch.softmax(-d2 / tau_m.pow(2), dim=-1)
-    return alpha, alpha @ q, d2.min(dim=-1).values.clamp_min(0).sqrt()
+        alpha = torch.softmax(partial * (-1.0 / tau_m.pow(2)), dim=-1)
+    qn = torch.cat([q, q_normals if q_normals is not None else torch.zeros_like(q)], dim=-1)
+    target = alpha @ qn
+    return Correspondences(alpha, target[..., :3], target[..., 3:], d2.min(dim=-1).values.sqrt(), d2)
 
 
 def inlier_weight(d_m: torch.Tensor, tau_m: torch.Tensor) -> torch.Tensor:
@@ -72,29 +120,34 @@ def _wmean(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return (x * w[..., None]).sum(1) / w.sum(1, keepdim=True).clamp_min(1e-6)
 
 
-def point_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False) -> torch.Tensor:
-    """(B, K, POINT_FEATURES) per-point features (zero where not valid)."""
+def normal_agreement(normals: torch.Tensor, corr: Correspondences) -> torch.Tensor:
+    """(B, K) in [0, 1]: how well each observed normal (B, K, 3) matches its corresponding model normal."""
+    n_model = torch.nn.functional.normalize(corr.target_normal, dim=-1)
+    return torch.exp(-(1 - (normals * n_model).sum(-1)).clamp_min(0) / NORMAL_SIGMA)
+
+
+def point_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False) -> tuple[torch.Tensor, Correspondences]:
+    """(per-point features (B, K, POINT_FEATURES), zero where not valid; the correspondences)."""
     r = c.radius_m[:, None, None]
-    _, target, nearest = soft_correspondences(c.points, c.model_points, tau_m, hard)
-    resid = target - c.points
+    corr = soft_correspondences(c.points, c.model_points, tau_m, hard, seen=facing_camera(c), q_normals=c.model_normals)
+    resid = corr.target - c.points
     colour_med = _wmean(c.rgb, c.valid.to(c.rgb.dtype))
     colour_res = (c.rgb - colour_med[:, None]).norm(dim=-1, keepdim=True)
-    f = torch.cat([c.points / r, c.normals, c.confidence[..., None], colour_res, nearest[..., None] / r,
+    f = torch.cat([c.points / r, c.normals, c.confidence[..., None], colour_res, corr.nearest_m[..., None] / r,
                    resid / r, resid.norm(dim=-1, keepdim=True) / r], dim=-1)
-    return f * c.valid[..., None]
+    return f * c.valid[..., None], corr
 
 
 def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
-                    confidence_weighted: bool = True, point_f: torch.Tensor | None = None) -> torch.Tensor:
+                    confidence_weighted: bool = True, point_f: tuple | None = None) -> torch.Tensor:
     """(B, POOLED_FEATURES): weighted means and deviations, trimmed and high-percentile residuals,
     support, model-side coverage, and the point-to-plane normal equations of the correspondences.
 
     ``point_f``: :func:`point_features` of ``c`` when already computed."""
-    f = point_features(c, tau_m, hard) if point_f is None else point_f
+    f, corr = point_features(c, tau_m, hard) if point_f is None else point_f
     w = c.valid.to(f.dtype)
     if confidence_weighted:
-        near_m = f[..., 8] * c.radius_m[:, None]
-        w = w * c.confidence * inlier_weight(near_m, tau_m)
+        w = w * c.confidence * inlier_weight(corr.nearest_m, tau_m) * normal_agreement(c.normals, corr)
     mean = _wmean(f, w)
     std = _wmean((f - mean[:, None]).pow(2), w).clamp_min(1e-12).sqrt()
     res = f[..., -1]  # |residual| / radius
@@ -109,10 +162,9 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     support = c.valid.to(f.dtype).mean(1, keepdim=True)
     mean_conf = _wmean(c.confidence[..., None], c.valid.to(f.dtype))
     # model side: the share of camera-facing model points with an observed point within 3 mm
-    d_mo = torch.cdist(c.model_points, c.points) + (~c.valid[:, None, :]) * 1e3
-    to_cam = c.camera_local[:, None] - c.model_points
-    facing = ((to_cam * c.model_normals).sum(-1) > 0).to(f.dtype)
-    covered = (d_mo.min(dim=-1).values < 0.003).to(f.dtype)
+    d2_mo = corr.d2_m2.masked_fill(~c.valid[..., None], UNSEEN_M2).min(dim=1).values  # (B, Q)
+    facing = facing_camera(c).to(f.dtype)
+    covered = (d2_mo < 0.003 ** 2).to(f.dtype)
     coverage = (covered * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
     # the point-to-plane normal equations of the soft correspondences, for the local update
     # [Exp(w) | d] that moves the model onto the observation: J_i = [q_i x n_i, n_i] (q_i ~ p_i),

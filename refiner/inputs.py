@@ -17,6 +17,14 @@ from cell.bin import ZONES, BinSpec, wall_distances_m, zone_of
 from refiner.crop import crop_points
 from refiner.features import CandidateInputs
 
+CROP_POINTS = 128
+"""Observed points per candidate crop."""
+MODEL_POINTS = 256
+"""Model points per candidate, taken evenly from the model's surface samples that face the camera at
+the candidate pose (an observed point can only lie on those): twice the density of 512 points
+over the whole surface, at the cost of 256."""
+LOSS_POINTS = 128
+"""Model points over the whole surface for the training loss's ADD-S."""
 CONTEXT_FEATURES = 12
 """wall distances (4), height above floor, camera distance, local occupancy, zone one-hot (5)."""
 
@@ -68,22 +76,35 @@ def bin_context(obs: SceneObservation, T_cam_part: np.ndarray, radius_m: float =
     return np.hstack([walls, height, cam_dist, occ, onehot]).astype(np.float32)
 
 
-def _model_arrays(m, q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(half extents (3,), q evenly spaced model points (q, 3), their normals (q, 3)) of a model."""
-    sel = np.linspace(0, len(m.points_m) - 1, q).astype(int)
-    return np.ptp(m.points_m, axis=0) / 2, m.points_m[sel], m.normals[sel]
+def even_subset(index: np.ndarray, n: int) -> np.ndarray:
+    """``n`` entries of ``index`` spread evenly over it (all of them, in order, when it has at most n)."""
+    return index if len(index) <= n else index[np.linspace(0, len(index) - 1, n).astype(int)]
 
 
-def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: int = 128, q: int = 128,
+def seen_model_points(m, camera_local: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
+    """(q points (q, 3), their normals (q, 3)) of model ``m`` for a camera at ``camera_local`` (3,),
+    part frame: evenly among the surface samples facing it, filled up with the others when fewer face it."""
+    facing = ((camera_local - m.points_m) * m.normals).sum(axis=1) > 0
+    sel = even_subset(np.flatnonzero(facing), q)
+    if len(sel) < q:
+        sel = np.concatenate([sel, even_subset(np.flatnonzero(~facing), q - len(sel))])
+    return m.points_m[sel], m.normals[sel]
+
+
+def loss_points(m) -> np.ndarray:
+    """(LOSS_POINTS, 3) model points spread over the whole surface (for ADD-S)."""
+    return m.points_m[even_subset(np.arange(len(m.points_m)), LOSS_POINTS)]
+
+
+def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: int = CROP_POINTS, q: int = MODEL_POINTS,
                     seed: int = 0, with_context: bool = True) -> tuple[CandidateInputs, torch.Tensor]:
     """(CandidateInputs, context (B, CONTEXT_FEATURES)) for candidates (B, 4, 4) of ``models`` (B list);
     ``with_context=False`` leaves the context zero (for a pass that needs only the correspondences)."""
     gen = torch.Generator().manual_seed(seed)
     T = torch.as_tensor(T_cam_part, dtype=torch.float32)
     pts = torch.as_tensor(obs.points_cam, dtype=torch.float32)
-    distinct = {id(m): m for m in models}
-    per_model = {i: _model_arrays(m, q) for i, m in distinct.items()}  # (half extents, Q points, Q normals)
-    half = torch.tensor(np.array([per_model[id(m)][0] for m in models]), dtype=torch.float32)
+    half_m = {id(m): np.ptp(m.points_m, axis=0) / 2 for m in models}
+    half = torch.tensor(np.array([half_m[id(m)] for m in models]), dtype=torch.float32)
     crops = crop_points(pts, T, half, k, generator=gen, tree=obs.tree_cam)
     R = T[:, :3, :3]
     idx = crops.index
@@ -91,13 +112,12 @@ def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: in
     normals = torch.einsum("bji,bkj->bki", R, nrm_cam) * crops.valid[..., None]
     conf = torch.as_tensor(obs.confidence, dtype=torch.float32)[idx] * crops.valid
     rgb = torch.as_tensor(obs.rgb, dtype=torch.float32)[idx] / 255.0
-    mq = [per_model[id(m)][1] for m in models]
-    mn = [per_model[id(m)][2] for m in models]
     cam_local = -torch.einsum("bji,bj->bi", R, T[:, :3, 3])
+    seen = [seen_model_points(m, c, q) for m, c in zip(models, cam_local.double().numpy())]
     inputs = CandidateInputs(
         points=crops.points_local, valid=crops.valid, normals=normals, confidence=conf, rgb=rgb,
-        model_points=torch.tensor(np.array(mq), dtype=torch.float32),
-        model_normals=torch.tensor(np.array(mn), dtype=torch.float32),
+        model_points=torch.tensor(np.array([s[0] for s in seen]).reshape(-1, q, 3), dtype=torch.float32),
+        model_normals=torch.tensor(np.array([s[1] for s in seen]).reshape(-1, q, 3), dtype=torch.float32),
         radius_m=torch.tensor([m.diameter_m / 2 for m in models], dtype=torch.float32), camera_local=cam_local)
     if not with_context:
         return inputs, torch.zeros(len(models), CONTEXT_FEATURES)

@@ -54,7 +54,8 @@ def adds_loss(T: torch.Tensor, T_gt: torch.Tensor, points: torch.Tensor) -> torc
 
 def refinement_loss(net, T_refined: torch.Tensor, confidence: torch.Tensor, T_gt_sym: torch.Tensor,
                     model_points: torch.Tensor, w: LossWeights = LossWeights(), scale_reg: bool = True):
-    """(total loss, dict of its terms) for a batch; T_gt_sym from :func:`closest_symmetric_gt`."""
+    """(total loss, dict of its terms) for a batch; T_gt_sym from :func:`closest_symmetric_gt`;
+    model_points (B, Q, 3) over the whole surface, for ADD-S (its cost grows with Q^2)."""
     lt = (T_refined[:, :3, 3] - T_gt_sym[:, :3, 3]).abs().sum(-1)
     lr = geodesic(T_refined[:, :3, :3], T_gt_sym[:, :3, :3])
     la = adds_loss(T_refined, T_gt_sym, model_points)

@@ -111,8 +111,8 @@ class RefinerNet(nn.Module):
         """Per-point (B, K, POINT_FEATURES) and pooled (B, POOLED_FEATURES) features, and the context."""
         c = self.cfg
         hard = not c.soft_corr
-        f = point_features(inputs, self.tau_m, hard)
-        pooled = pooled_features(inputs, self.tau_m, hard=hard, confidence_weighted=c.soft_corr, point_f=f)
+        f, corr = point_features(inputs, self.tau_m, hard)
+        pooled = pooled_features(inputs, self.tau_m, hard=hard, confidence_weighted=c.soft_corr, point_f=(f, corr))
         return {"points": f, "valid": inputs.valid, "pooled": pooled, "radius_m": inputs.radius_m,
                 "context": context if c.context else torch.zeros_like(context)}
 

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from refiner.features import CandidateInputs
-from refiner.inputs import SceneObservation, candidate_batch
+from refiner.inputs import SceneObservation, candidate_batch, loss_points
 from refiner.loss import LossWeights, closest_symmetric_gt, refinement_loss
 from refiner.networks import RefinerNet
 from refiner.se3_update import apply_local_update
@@ -19,13 +19,15 @@ INPUT_FIELDS = ("points", "valid", "normals", "confidence", "rgb", "model_points
 
 
 def make_samples(obs: SceneObservation, T0: np.ndarray, T_gt: np.ndarray, models, seed: int = 0) -> dict:
-    """Tensors for B candidates of one scene: the candidate inputs, context, T0 and the symmetric target."""
+    """Tensors for B candidates of one scene: the candidate inputs, context, T0, the symmetric target and
+    the model points of the ADD-S loss (B, LOSS_POINTS, 3)."""
     inputs, context = candidate_batch(obs, T0, models, seed=seed)
     T0_t = torch.as_tensor(T0, dtype=torch.float32)
     syms = [torch.as_tensor(m.discrete if m.axis is None else m.symmetries, dtype=torch.float32) for m in models]
     T_gt_sym = closest_symmetric_gt(T0_t, torch.as_tensor(T_gt, dtype=torch.float32), syms)
     out = {f: getattr(inputs, f) for f in INPUT_FIELDS}
-    out.update(context=context, T0=T0_t, T_gt=T_gt_sym)
+    adds_points = torch.tensor(np.array([loss_points(m) for m in models]).reshape(len(models), -1, 3), dtype=torch.float32)
+    out.update(context=context, T0=T0_t, T_gt=T_gt_sym, adds_points=adds_points)
     return out
 
 
@@ -56,7 +58,7 @@ def train(net: RefinerNet, data: dict, epochs: int = 30, batch: int = 256, lr: f
             idx = perm[start:start + batch]
             xi, conf = net(_inputs(data, idx), data["context"][idx])
             T_ref = apply_local_update(data["T0"][idx], xi)
-            loss, terms = refinement_loss(net, T_ref, conf, data["T_gt"][idx], data["model_points"][idx], weights,
+            loss, terms = refinement_loss(net, T_ref, conf, data["T_gt"][idx], data["adds_points"][idx], weights,
                                           scale_reg=net.cfg.scale_reg)
             opt.zero_grad()
             loss.backward()

@@ -19,7 +19,9 @@ from cell.part_catalog import HELD_OUT
 from scenarios.spec import ScenarioError, load_scenario
 
 VERSION = 2
-"""Bump when the dataset or the candidate sampling changes."""
+"""Bump when the simulated dataset or its proposals change."""
+SAMPLES_VERSION = 3
+"""Bump when the candidate sampling or the stored refiner inputs change (3: 512 model points)."""
 DEFAULT_SCENARIO = "training"
 
 
@@ -66,7 +68,7 @@ def cached_training_set(datasets: list[Path], seed: int, progress=None) -> tuple
 
     first = Path(datasets[0])
     cacheable = len(datasets) == 1 and (first / "DONE").exists()
-    path = first / f"samples-seed{seed}-v{VERSION}.pt"
+    path = first / f"samples-seed{seed}-v{SAMPLES_VERSION}.pt"
     if cacheable and path.exists():
         blob = torch.load(path, weights_only=False)
         return blob["data"], blob["provenance"]

@@ -2,7 +2,8 @@ import numpy as np
 import torch
 
 from refiner.crop import crop_points, to_local
-from refiner.features import POINT_FEATURES, POOLED_FEATURES, CandidateInputs, pooled_features, soft_correspondences
+from refiner.features import (POINT_FEATURES, POOLED_FEATURES, CandidateInputs, normal_agreement, point_features,
+                               pooled_features, soft_correspondences)
 
 
 def poses(B, gen):
@@ -44,13 +45,23 @@ def test_soft_correspondences_normalised_and_sharpen_with_small_tau():
     p = torch.rand(2, 20, 3, generator=gen)
     q = torch.rand(2, 30, 3, generator=gen)
     for tau in (0.5, 0.01):
-        alpha, target, nearest = soft_correspondences(p, q, torch.tensor(tau))
+        alpha, target, *_ = soft_correspondences(p, q, torch.tensor(tau))
         assert torch.allclose(alpha.sum(-1), torch.ones(2, 20), atol=1e-5)
-    alpha, target, _ = soft_correspondences(p, q, torch.tensor(0.001))
-    hard_alpha, hard_target, _ = soft_correspondences(p, q, torch.tensor(0.001), hard=True)
+    alpha, target, *_ = soft_correspondences(p, q, torch.tensor(0.001))
+    hard_alpha, hard_target, *_ = soft_correspondences(p, q, torch.tensor(0.001), hard=True)
     assert torch.allclose(target, hard_target, atol=1e-3)  # tau -> 0 tends to the nearest neighbour
     nn_idx = torch.cdist(p, q).argmin(-1)
     assert torch.allclose(hard_target, torch.gather(q, 1, nn_idx[..., None].expand(-1, -1, 3)))
+    # Eq. 2 written out, over the seen model points only, against the one-product form
+    seen = torch.rand(2, 30, generator=gen) < 0.5
+    corr = soft_correspondences(p.double(), q.double(), torch.tensor(0.2, dtype=torch.float64), seen=seen)
+    for b in range(2):
+        for i in range(20):
+            d2 = torch.tensor([float(((p[b, i] - q[b, j]) ** 2).sum()) if seen[b, j] else float("inf") for j in range(30)],
+                              dtype=torch.float64)
+            naive = torch.exp(-d2 / 0.04) / torch.exp(-d2 / 0.04).sum()
+            assert torch.allclose(corr.alpha[b, i], naive, atol=1e-9)
+            assert torch.isclose(corr.nearest_m[b, i], d2.min().sqrt(), atol=1e-9)
 
 
 def test_pooled_features_shape_gradient_and_perfect_alignment():
@@ -58,6 +69,8 @@ def test_pooled_features_shape_gradient_and_perfect_alignment():
     B, K, Q = 4, 32, 48
     q = torch.rand(B, Q, 3, generator=gen) * 0.04 - 0.02
     nq = torch.nn.functional.normalize(torch.randn(B, Q, 3, generator=gen), dim=-1)
+    cam = torch.tensor([0.0, 0.0, -0.6])
+    nq = torch.where(((cam - q) * nq).sum(-1, keepdim=True) > 0, nq, -nq)  # observed surfaces face the camera
     c = CandidateInputs(points=q[:, :K].clone(), valid=torch.ones(B, K, dtype=torch.bool), normals=nq[:, :K],
                         confidence=torch.ones(B, K), rgb=torch.full((B, K, 3), 0.5), model_points=q,
                         model_normals=nq, radius_m=torch.full((B,), 0.03),
@@ -74,6 +87,39 @@ def test_pooled_features_shape_gradient_and_perfect_alignment():
     c2 = CandidateInputs(**{**c.__dict__, "points": c.points + torch.tensor([0.005, 0.0, 0.0])})
     f2 = pooled_features(c2, torch.tensor(0.004))
     assert f2[:, 9].mean() < -0.05  # residual x (target - p) / radius points back along -x
+
+
+def plate_inputs(offset_m: float, tilt_rad: float = 0.0) -> CandidateInputs:
+    """A 3 mm plate (front face z = 0 towards the camera at z = -0.5, back face z = 3 mm) observed on
+    its front face, displaced by ``offset_m`` along +z and with observed normals tilted by ``tilt_rad``."""
+    g = torch.linspace(-0.02, 0.02, 9)
+    xy = torch.cartesian_prod(g, g)
+    front = torch.cat([xy, torch.zeros(len(xy), 1)], 1)
+    back = torch.cat([xy, torch.full((len(xy), 1), 0.003)], 1)
+    q = torch.cat([front, back])[None]
+    nq = torch.cat([torch.tensor([0.0, 0.0, -1.0]).expand(len(xy), 3), torch.tensor([0.0, 0.0, 1.0]).expand(len(xy), 3)])[None]
+    K = len(xy)
+    n_obs = torch.tensor([np.sin(tilt_rad), 0.0, -np.cos(tilt_rad)], dtype=torch.float32).expand(1, K, 3)
+    return CandidateInputs(points=front[None] + torch.tensor([0.0, 0.0, offset_m]), valid=torch.ones(1, K, dtype=torch.bool),
+                           normals=n_obs, confidence=torch.ones(1, K), rgb=torch.full((1, K, 3), 0.5),
+                           model_points=q, model_normals=nq, radius_m=torch.full((1,), 0.03),
+                           camera_local=torch.tensor([[0.0, 0.0, -0.5]]))
+
+
+def test_correspondences_use_only_the_model_faces_the_camera_sees():
+    # 2 mm behind the front face the observed points are nearer the back face (1 mm), which the
+    # camera cannot see: the correspondences still go to the front face
+    c = plate_inputs(0.002)
+    f, corr = point_features(c, torch.tensor(0.002))
+    assert corr.alpha[0, :, 81:].sum() < 1e-6  # no weight on the back face's points
+    assert torch.allclose(f[0, :, 8] * 0.03, torch.full((81,), 0.002), atol=1e-5)  # nearest distance: front face
+    assert torch.allclose(f[0, :, 11] * 0.03, torch.full((81,), -0.002), atol=1e-4)  # residual points back to it
+
+
+def test_normal_agreement_discounts_points_whose_normal_disagrees_with_the_model():
+    agree = [normal_agreement(c.normals, point_features(c, torch.tensor(0.004))[1])[0].mean().item()
+             for c in (plate_inputs(0.0), plate_inputs(0.0, np.radians(32)), plate_inputs(0.0, np.radians(60)))]
+    assert agree[0] > 0.99 and 0.15 < agree[1] < 0.3 and agree[2] < 0.01
 
 
 def test_bin_context_local_occupancy_matches_brute_force():
@@ -104,3 +150,22 @@ def test_crop_with_a_prebuilt_tree_is_the_same_crop():
     a = crop_points(pts, T, half, 32, generator=torch.Generator().manual_seed(9))
     b = crop_points(pts, T, half, 32, generator=torch.Generator().manual_seed(9), tree=cKDTree(pts.numpy()))
     assert torch.equal(a.index, b.index) and torch.equal(a.valid, b.valid) and a.valid.any()
+
+
+def test_model_points_are_taken_from_the_side_that_faces_the_camera():
+    from cell.part_catalog import get_part
+    from perception.object_model import from_part
+    from refiner.inputs import loss_points, seen_model_points
+
+    m = from_part(1, get_part("stepped_block"))
+    cam = np.array([0.0, 0.0, -0.6])  # the camera above the part's -z side
+    pts, nrm = seen_model_points(m, cam, 256)
+    assert pts.shape == (256, 3) and nrm.shape == (256, 3)
+    facing = ((cam - pts) * nrm).sum(1) > 0
+    n_facing = int((((cam - m.points_m) * m.normals).sum(1) > 0).sum())
+    assert facing.sum() == min(256, n_facing) and facing[:min(256, n_facing)].all()
+    few, _ = seen_model_points(m, cam, 2000)  # more than face the camera: the others fill up
+    assert len(few) == min(2000, len(m.points_m)) and len(np.unique(few, axis=0)) == len(few)
+    # the loss's points cover the whole part, both sides
+    lp = loss_points(m)
+    assert len(lp) == 128 and lp[:, 2].min() < m.points_m[:, 2].min() + 0.003 and lp[:, 2].max() > m.points_m[:, 2].max() - 0.003

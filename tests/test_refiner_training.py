@@ -82,3 +82,18 @@ def test_checkpoint_round_trip_is_deterministic_and_corruption_is_caught(tmp_pat
         load_checkpoint(tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_a_checkpoint_of_an_older_input_version_is_refused_by_name(tmp_path):
+    net = RefinerNet(NetConfig())
+    path = tmp_path / "w.pt"
+    save_checkpoint(path, net, {})
+    blob = torch.load(path, weights_only=True)
+    blob["format"] = "binpick-refiner-1"
+    torch.save(blob, tmp_path / "old.pt")
+    with pytest.raises(CheckpointError, match="binpick-refiner-1.*re-train"):
+        load_checkpoint(tmp_path / "old.pt")
+    blob["format"] = "something-else"
+    torch.save(blob, tmp_path / "foreign.pt")
+    with pytest.raises(CheckpointError, match="not a binpick refiner checkpoint"):
+        load_checkpoint(tmp_path / "foreign.pt")
