@@ -9,7 +9,8 @@ last pass the refined pose's correspondence statistics are compared with the coa
 refinement is rejected (the coarse pose is kept, confidence 0) when the trimmed correspondence
 residual grows by more than ``swap_residual_ratio`` (default 1: any growth) while the model-side
 coverage does not improve, i.e. the update moved the candidate to points it explains worse than
-where it started. Measured on the detector proposals of 20 dense scenes (waveletkan): tolerance 1.5
+where it started. Measured on the detector proposals of 20 dense scenes (waveletkan, with the
+format-1 weights of the earlier inputs): tolerance 1.5
 rejected 8 % and left median te at 2.92 mm (coarse 2.19); tolerance 1.0 rejected 46 % (mostly
 converged fits the net would have moved) and gave 2.32 mm; on the perturbed proposals it rejected
 15 % and changed nothing (6.37 mm either way).
