@@ -21,7 +21,8 @@ from scenarios.spec import ScenarioError, load_scenario
 VERSION = 2
 """Bump when the simulated dataset or its proposals change."""
 SAMPLES_VERSION = 3
-"""Bump when the candidate sampling or the stored refiner inputs change (3: 512 model points)."""
+"""Bump when the candidate sampling or the stored refiner inputs change (3: 256 camera-facing model
+points per candidate and the whole-surface points of the ADD-S loss)."""
 DEFAULT_SCENARIO = "training"
 
 
