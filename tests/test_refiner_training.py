@@ -97,3 +97,43 @@ def test_a_checkpoint_of_an_older_input_version_is_refused_by_name(tmp_path):
     torch.save(blob, tmp_path / "foreign.pt")
     with pytest.raises(CheckpointError, match="not a binpick refiner checkpoint"):
         load_checkpoint(tmp_path / "foreign.pt")
+
+
+def _rotation_perturbed_samples(seeds):
+    """Samples of synthetic scenes whose candidates are 1-6 degrees and about 5 mm off."""
+    from scipy.spatial.transform import Rotation
+
+    parts = []
+    for s in seeds:
+        obs, _, T_gt, models = synthetic_scene(seed=s)
+        rng = np.random.default_rng(10_000 + s)
+        T0 = T_gt.copy()
+        for i in range(len(T0)):
+            w = rng.normal(size=3)
+            T0[i, :3, :3] = T_gt[i, :3, :3] @ Rotation.from_rotvec(w / np.linalg.norm(w) * np.radians(rng.uniform(1, 6))).as_matrix()
+            T0[i, :3, 3] += rng.normal(0, 0.003, 3)
+        parts.append(make_samples(obs, T0, T_gt, models, seed=s))
+    return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+
+
+def test_on_clean_crops_the_refiner_learns_rotation_too():
+    """With only the part's own camera-facing points in the crops, a trained WaveletKAN corrects the
+    rotation as well as the translation, so the update, the features and the loss carry rotation:
+    what keeps the refiners from learning it in the bins is the clutter in the crops (see the README)."""
+    from refiner.loss import geodesic
+
+    train_set, test_set = _rotation_perturbed_samples(range(150)), _rotation_perturbed_samples(range(5000, 5040))
+    net = RefinerNet(NetConfig())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # batches of 64: a second thread only adds overhead
+    try:
+        train(net, train_set, epochs=30, batch=64, seed=0)
+    finally:
+        torch.set_num_threads(threads)
+    T, _, _ = refine_samples(net, test_set)
+    re0 = geodesic(test_set["T0"][:, :3, :3], test_set["T_gt"][:, :3, :3]).median()
+    re1 = geodesic(T[:, :3, :3], test_set["T_gt"][:, :3, :3]).median()
+    te0 = (test_set["T0"][:, :3, 3] - test_set["T_gt"][:, :3, 3]).norm(dim=1).median()
+    te1 = (T[:, :3, 3] - test_set["T_gt"][:, :3, 3]).norm(dim=1).median()
+    assert np.degrees(float(re0)) > 3.0 and float(te0) > 0.004
+    assert re1 < 0.7 * re0 and te1 < 0.4 * te0
