@@ -2,7 +2,8 @@
 
 ``waveletkan`` is the paper's model; the six ``waveletkan-*`` names are the ablations of its
 Fig. 5(a); ``mlp`` is an MLP trunk on the same features and ``transformer`` attends over
-the per-point features (both with the same gate and bounded head).
+the per-point features (both with the same gate and bounded head). ``NAME+icp`` is learned
+refiner NAME followed by the ICP baseline from its refined poses (see :data:`POLISHED`).
 """
 from __future__ import annotations
 
@@ -21,6 +22,20 @@ LEARNED: dict[str, NetConfig] = {
     "mlp": NetConfig(kind="mlp"),
     "transformer": NetConfig(kind="transformer"),
 }
+
+
+ICP_POLISH = "+icp"
+POLISHED: tuple[str, ...] = tuple(name + ICP_POLISH for name in LEARNED)
+"""Every learned refiner followed by the ICP baseline (:mod:`refiner.icp`), started from the learned
+refiner's poses; the confidence is ICP's (its inlier share and residual). The learned correction
+brings candidates into ICP's basin, and ICP's converged fits are the most accurate ones there are
+(see the README's "Refiners")."""
+
+
+def learned_base(name: str) -> str | None:
+    """The learned refiner a name stands on: NAME for ``NAME`` and ``NAME+icp``; None for others."""
+    base = name[: -len(ICP_POLISH)] if name.endswith(ICP_POLISH) else name
+    return base if base in LEARNED else None
 
 
 class UnknownRefiner(KeyError):

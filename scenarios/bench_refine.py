@@ -2,7 +2,7 @@
 
 Latency is measured on real candidates of the dataset's first image (repeated to fill a batch of
 16 or 64), as the median of ``repeats`` runs, split into crop, features and network for the
-learned refiners (ICP reports one ``solve`` stage). Wall-clock seconds on this process's CPU
+learned refiners (ICP, alone or after a network, reports one ``solve`` stage). Wall-clock seconds on this process's CPU
 threads (``torch.get_num_threads()``).
 """
 from __future__ import annotations
@@ -45,13 +45,12 @@ def net_latency(net, obs, T0, ms, repeats: int, passes: int = 1) -> dict:
     return out
 
 
-def _icp_latency(obs, T0, ms, repeats: int) -> dict:
-    from refiner.icp import icp_refine
-
+def _function_latency(refine, obs, T0, ms, repeats: int) -> dict:
+    """Median seconds of a whole refine function (ICP, or a network followed by ICP) on one batch."""
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
-        icp_refine(obs.points_cam, T0, ms)
+        refine(dataclasses.replace(obs), T0, ms)
         times.append(time.perf_counter() - t)
     return {"solve": statistics.median(times), "total": statistics.median(times)}
 
@@ -64,6 +63,7 @@ def bench_refine(dataset: Path, proposals: str, refiners: list[str], repeats: in
 
     from perception.object_model import load_bop_models
     from refiner.networks import NetConfig, RefinerNet
+    from refiner.registry import ICP_POLISH
     from scenarios.bop_results import read_results
     from scenarios.pose_errors import dataset_summary
     from scenarios.refiner_jobs import dataset_refiner, refine_results
@@ -81,10 +81,10 @@ def bench_refine(dataset: Path, proposals: str, refiners: list[str], repeats: in
         row = {"accuracy": {k: summary[k] for k in ("overall", "refinement_cases")},
                "params": sum(p.numel() for p in net.parameters()) if net is not None else 0, "latency_ms": {}}
         for b, (obs, T0, ms) in batches.items():
-            if net is not None:
+            if name.endswith(ICP_POLISH) or name == "icp":
+                lat = _function_latency(refine, obs, T0, ms, max(1, repeats // 3))
+            elif net is not None:
                 lat = net_latency(net, obs, T0, ms, repeats)
-            elif name == "icp":
-                lat = _icp_latency(obs, T0, ms, max(1, repeats // 3))
             else:
                 lat = {"total": 0.0}
             row["latency_ms"][str(b)] = {k: v * 1000 for k, v in lat.items()}

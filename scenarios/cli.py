@@ -175,7 +175,7 @@ def cmd_refine(args) -> int:
 
     dataset = Path(args.dataset)
     if not args.refiner and not args.checkpoint:
-        raise UsageError("give --refiner NAME (none, icp or a learned refiner) or --checkpoint FILE")
+        raise UsageError("give --refiner NAME (none, icp, a learned refiner or NAME+icp) or --checkpoint FILE")
     refine, net, meta = dataset_refiner(args.refiner or "checkpoint", args.checkpoint, args.passes)
     name = args.refiner or meta["provenance"].get("refiner", Path(args.checkpoint).stem)
     src = dataset / "proposals" / f"{args.proposals}.csv"
@@ -277,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("refine", help="refine a dataset's proposals with a checkpoint; writes DATASET/refined/")
     p.add_argument("dataset")
     p.add_argument("--proposals", default="detector", help="SOURCE of DATASET/proposals/SOURCE.csv")
-    p.add_argument("--refiner", default=None, help="none, icp, or a learned refiner (shipped weights)")
+    p.add_argument("--refiner", default=None, help="none, icp, a learned refiner (shipped weights), or NAME+icp (ICP from NAME's poses)")
     p.add_argument("--checkpoint", default=None, help="weights for the learned refiner instead of the shipped ones")
     p.add_argument("--passes", type=int, default=1, help="learned refiners: refinement passes (default 1)")
     p.add_argument("--json", action="store_true")

@@ -4,7 +4,8 @@
 ground truth of the instance the proposal came from (the upper bound a perfect refiner reaches);
 ``icp`` is the robust point-to-plane ICP baseline (:mod:`refiner.icp`);
 every learned refiner (:data:`refiner.registry.LEARNED`) runs its network on the candidates of the
-frame as one batch, from the shipped weights ``refiner/weights/NAME.pt`` or a given checkpoint.
+frame as one batch, from the shipped weights ``refiner/weights/NAME.pt`` or a given checkpoint;
+``NAME+icp`` runs ICP from that network's poses.
 """
 from __future__ import annotations
 
@@ -13,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from refiner.registry import LEARNED, UnknownRefiner
+from refiner.registry import LEARNED, POLISHED, UnknownRefiner, learned_base
 
-PICK_REFINERS = ("none", "oracle", "icp", *LEARNED)
+PICK_REFINERS = ("none", "oracle", "icp", *LEARNED, *POLISHED)
 
 
 class LiveRefiner:
@@ -54,4 +55,4 @@ def available_refiners() -> list[str]:
     """Names usable right now: ``none``, ``oracle``, ``icp`` and every learned refiner with shipped weights."""
     from refiner.checkpoint import shipped_weights
 
-    return ["none", "oracle", "icp"] + [n for n in LEARNED if shipped_weights(n).exists()]
+    return ["none", "oracle", "icp"] + [n for n in (*LEARNED, *POLISHED) if shipped_weights(learned_base(n)).exists()]

@@ -53,6 +53,16 @@ def icp_refiner(obs, T0, ms):
     return T, conf, applied_correction(T0, T)
 
 
+def polished(refine):
+    """``refine`` followed by the ICP baseline from its poses: ICP's poses and confidence, and the
+    whole correction from the coarse poses as the residual."""
+    def refine_then_icp(obs, T0, ms):
+        T1, _, _ = refine(obs, T0, ms)
+        T, conf, _ = icp_refiner(obs, T1, ms)
+        return T, conf, applied_correction(np.asarray(T0, float), T)
+    return refine_then_icp
+
+
 DATASET_REFINERS = ("none", "icp")
 """Refiners without weights for dataset work, besides the learned ones (no ``oracle``: a dataset's
 ground truth is what the refiners are scored against)."""
@@ -64,18 +74,22 @@ def none_refiner(obs, T0, ms):
 
 
 def dataset_refiner(name: str, checkpoint: Path | None = None, passes: int = DEFAULT_PASSES):
-    """(refine function, network or None, metadata) for refiner ``name``: ``none``, ``icp``, or a
-    learned refiner from ``checkpoint`` or its shipped weights. Used for datasets and, through
+    """(refine function, network or None, metadata) for refiner ``name``: ``none``, ``icp``, a
+    learned refiner from ``checkpoint`` or its shipped weights, or one of those followed by ICP
+    (``NAME+icp``; the network is then NAME's). Used for datasets and, through
     :class:`scenarios.live_refiner.LiveRefiner`, for pick sessions."""
     from refiner.checkpoint import load_named
-    from refiner.registry import LEARNED, UnknownRefiner
+    from refiner.registry import ICP_POLISH, LEARNED, POLISHED, UnknownRefiner, learned_base
 
     if name == "none":
         return none_refiner, None, {"sha256": None}
     if name == "icp":
         return icp_refiner, None, {"sha256": None}
-    if name not in LEARNED and checkpoint is None:
-        raise UnknownRefiner(name, (*DATASET_REFINERS, *LEARNED))
+    if learned_base(name) is None and checkpoint is None:
+        raise UnknownRefiner(name, (*DATASET_REFINERS, *LEARNED, *POLISHED))
+    if name.endswith(ICP_POLISH):
+        refine, net, meta = dataset_refiner(name[: -len(ICP_POLISH)], checkpoint, passes)
+        return polished(refine), net, meta
     net, meta = load_named(name, checkpoint)
     return net_refiner(net, passes), net, meta
 

@@ -133,3 +133,35 @@ def test_generated_training_data_is_cached_and_never_holds_held_out_parts(tmp_pa
     held.write_text(SCENARIO.replace('mix = ["seen"]', 'mix = ["held-out"]'))
     with pytest.raises(ScenarioError, match="held-out"):
         td.generated_dataset(str(held), 1, 3)
+
+
+def test_a_learned_refiner_followed_by_icp_is_icp_from_its_poses(dataset):
+    from perception.object_model import load_bop_models
+    from refiner.registry import UnknownRefiner
+    from scenarios.bop_read import load_frames, scene_dirs
+    from scenarios.bop_results import read_results
+    from scenarios.live_refiner import pick_refiner
+    from scenarios.refine_data import scene_observation
+    from scenarios.refiner_jobs import applied_correction, dataset_refiner, icp_refiner
+
+    models = load_bop_models(dataset)
+    d = scene_dirs(dataset)[0]
+    frame = load_frames(d)[0]
+    rows = [e for e in read_results(dataset / "proposals" / "perturbed.csv", models.keys())
+            if (e.scene_id, e.im_id) == (frame.scene_id, frame.im_id)]
+    obs, T0, ms = scene_observation(d, frame), np.array([e.T_cam_part for e in rows]), [models[e.obj_id] for e in rows]
+    chain, net, _ = dataset_refiner("waveletkan-compact+icp")
+    base, base_net, _ = dataset_refiner("waveletkan-compact")
+    T, conf, residual = chain(obs, T0, ms)
+    T1, conf1, _ = base(obs, T0, ms)
+    T2, conf2, _ = icp_refiner(obs, T1, ms)
+    assert np.allclose(T, T2) and np.allclose(conf, conf2) and not np.allclose(T, T1)
+    assert np.allclose(residual, applied_correction(T0, T))
+    assert sum(p.numel() for p in net.parameters()) == sum(p.numel() for p in base_net.parameters())
+    assert pick_refiner("transformer+icp").name == "transformer+icp"
+    with pytest.raises(UnknownRefiner, match="waveletkan\\+icp"):
+        dataset_refiner("gear-net+icp")
+    r = cli("refine", dataset, "--proposals", "perturbed", "--refiner", "waveletkan-compact+icp", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["matched"] == len(read_results(dataset / "proposals" / "perturbed.csv", models.keys()))
+    assert (dataset / "refined" / "waveletkan-compact+icp-perturbed.csv").exists()
