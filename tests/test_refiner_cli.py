@@ -90,7 +90,7 @@ def test_icp_baseline_refines_perturbed_proposals(dataset):
 
 
 def test_bench_refine_reports_accuracy_latency_split_and_sweep(dataset):
-    r = cli("bench", "refine", dataset, "--proposals", "perturbed", "--refiners", "none,waveletkan-compact",
+    r = cli("bench", "refine", dataset, "--proposals", "perturbed", "--refiners", "none,waveletkan-compact,waveletkan-compact+icp",
             "--repeats", "2", "--sweep", "atoms=1,4", "width=16", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
@@ -102,6 +102,9 @@ def test_bench_refine_reports_accuracy_latency_split_and_sweep(dataset):
         lat = wk["latency_ms"][b]
         assert set(lat) == {"crop", "features", "network", "total"} and lat["total"] > 0
         assert abs(lat["crop"] + lat["features"] + lat["network"] - lat["total"]) < 0.5 * lat["total"]
+    chain = out["refiners"]["waveletkan-compact+icp"]
+    assert chain["params"] == wk["params"] and set(chain["latency_ms"]["64"]) == {"solve", "total"}
+    assert chain["latency_ms"]["64"]["total"] > wk["latency_ms"]["64"]["total"]  # the network's pass, then ICP
     grid = out["sweep"]
     assert [(g["atoms"], g["width"]) for g in grid] == [(1, 16), (4, 16)] and grid[0]["params"] < grid[1]["params"]
     r = cli("bench", "refine", dataset, "--sweep", "depth=3")
