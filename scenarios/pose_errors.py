@@ -17,6 +17,11 @@ from perception.proposals import REPROPOSAL_RE_RAD, REPROPOSAL_TE_M
 from scenarios.bop_read import read_json, scene_dirs, scene_meta
 
 OCCUPANCY_BINS = (0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 1.01)
+MOST_CONFIDENT = 3
+"""Estimates per image in the ``most_confident`` group: what a pick planner, which tries the most
+confident candidates first, picks from."""
+PRECISE_TE_M, PRECISE_RE_RAD = 0.002, np.radians(2.0)
+"""The ``precise_share`` of a group: estimates within 2 mm and 2 degrees."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,6 +38,8 @@ class ScoredEstimate:
     mssd_m: float
     occupancy: float
     reproposal: bool
+    score: float
+    """The estimate's score column (a refiner's confidence)."""
 
 
 def load_ground_truth(dataset: Path) -> tuple[dict, dict]:
@@ -68,7 +75,7 @@ def score_estimates(estimates, gt: dict, occupancy: dict, models: dict[int, Obje
             e.scene_id, e.im_id, e.obj_id, m.family, k, t_err, r_err,
             float(pm.add(e.T_cam_part, T_g, m.points_m)[0]), float(pm.adds(e.T_cam_part, T_g, m.points_m)[0]),
             float(pm.mssd(e.T_cam_part, T_g, m.points_m[::4], m.symmetries)[0]),
-            occupancy.get(e.scene_id, np.nan), bool(t_err > REPROPOSAL_TE_M or r_err > REPROPOSAL_RE_RAD)))
+            occupancy.get(e.scene_id, np.nan), bool(t_err > REPROPOSAL_TE_M or r_err > REPROPOSAL_RE_RAD), float(e.score)))
     return scored, unmatched
 
 
@@ -79,15 +86,26 @@ def _stats(rows: list[ScoredEstimate]) -> dict:
     re = np.degrees([r.re_rad for r in rows])
     ad = np.array([r.adds_m for r in rows]) * 1000
     q = lambda a: {"median": float(np.median(a)), "p90": float(np.percentile(a, 90))}  # noqa: E731
+    precise = (te <= PRECISE_TE_M * 1000) & (re <= np.degrees(PRECISE_RE_RAD))
     return {"count": len(rows), "reproposal_share": float(np.mean([r.reproposal for r in rows])),
-            "te_mm": q(te), "re_deg": q(re), "adds_mm": q(ad)}
+            "precise_share": float(precise.mean()), "te_mm": q(te), "re_deg": q(re), "adds_mm": q(ad)}
+
+
+def most_confident(scored: list[ScoredEstimate], per_image: int = MOST_CONFIDENT) -> list[ScoredEstimate]:
+    """The ``per_image`` highest-scoring estimates of every image (ties keep the input order)."""
+    by_image: dict = {}
+    for r in scored:
+        by_image.setdefault((r.scene_id, r.im_id), []).append(r)
+    return [r for rows in by_image.values() for r in sorted(rows, key=lambda r: -r.score)[:per_image]]
 
 
 def summarize(scored: list[ScoredEstimate], unmatched: int = 0) -> dict:
-    """Counts, re-proposal share, median and 90th percentile of te (mm), re (deg), ADD-S (mm):
-    over all estimates, over refinement cases only, per family and per occupancy band."""
+    """Counts, re-proposal share, share within 2 mm and 2 degrees, median and 90th percentile of te
+    (mm), re (deg), ADD-S (mm): over all estimates, over refinement cases only, over the
+    ``MOST_CONFIDENT`` highest-scoring estimates of each image, per family and per occupancy band."""
     out = {"count": len(scored) + unmatched, "matched": len(scored), "unmatched": unmatched,
            "overall": _stats(scored), "refinement_cases": _stats([r for r in scored if not r.reproposal]),
+           "most_confident": _stats(most_confident(scored)),
            "by_family": {f: _stats([r for r in scored if r.family == f]) for f in sorted({r.family for r in scored})}}
     bands = {}
     for lo, hi in zip(OCCUPANCY_BINS[:-1], OCCUPANCY_BINS[1:]):
@@ -108,21 +126,24 @@ def dataset_summary(dataset: Path, estimates, models: dict[int, ObjectModel]) ->
 def format_summary(summary: dict) -> str:
     """Human-readable table of a summary."""
     lines = [f"{summary['count']} estimates, {summary['matched']} matched, {summary['unmatched']} unmatched"]
-    header = f"{'group':22s} {'n':>5s} {'reprop':>7s} {'te med':>7s} {'te p90':>7s} {'re med':>7s} {'re p90':>7s} {'ADD-S med':>9s} {'p90':>7s}"
+    header = f"{'group':22s} {'n':>5s} {'reprop':>7s} {'precise':>7s} {'te med':>7s} {'te p90':>7s} {'re med':>7s} {'re p90':>7s} {'ADD-S med':>9s} {'p90':>7s}"
     lines.append(header)
 
     def row(name, s):
         if not s.get("count"):
             return f"{name:22s} {0:5d}"
-        return (f"{name:22s} {s['count']:5d} {s['reproposal_share'] * 100:6.1f}% {s['te_mm']['median']:7.2f} "
+        return (f"{name:22s} {s['count']:5d} {s['reproposal_share'] * 100:6.1f}% {s['precise_share'] * 100:6.1f}% "
+                f"{s['te_mm']['median']:7.2f} "
                 f"{s['te_mm']['p90']:7.2f} {s['re_deg']['median']:7.2f} {s['re_deg']['p90']:7.2f} "
                 f"{s['adds_mm']['median']:9.2f} {s['adds_mm']['p90']:7.2f}")
 
     lines.append(row("overall", summary["overall"]))
     lines.append(row("refinement cases", summary["refinement_cases"]))
+    lines.append(row(f"{MOST_CONFIDENT} most confident/image", summary["most_confident"]))
     for f, s in summary["by_family"].items():
         lines.append(row(f"family {f}", s))
     for b, s in summary["by_occupancy"].items():
         lines.append(row(f"occupancy {b}", s))
-    lines.append("(te and ADD-S in mm, re in degrees; re-proposal: te > 20 mm or re > 12 deg)")
+    lines.append("(te and ADD-S in mm, re in degrees; re-proposal: te > 20 mm or re > 12 deg; precise: te <= 2 mm "
+                 "and re <= 2 deg; most confident: the highest scores of each image)")
     return "\n".join(lines)

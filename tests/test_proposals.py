@@ -148,6 +148,17 @@ def test_errors_command_agrees_with_independent_computation(dataset):
     assert s["adds_mm"]["median"] == pytest.approx(np.median(ref[:, 2]), rel=0.05, abs=0.1)
     reprop = np.mean((ref[:, 0] > 20) | (ref[:, 1] > 12))
     assert s["reproposal_share"] == pytest.approx(reprop)
+    assert s["precise_share"] == pytest.approx(np.mean((ref[:, 0] <= 2) & (ref[:, 1] <= 2)))
+    # the 3 highest scores of each image, ties in file order
+    rows = list(csv.DictReader(open(csv_path)))
+    by_image = {}
+    for i, row in enumerate(rows):
+        by_image.setdefault((row["scene_id"], row["im_id"]), []).append(i)
+    top = [i for idx in by_image.values() for i in sorted(idx, key=lambda i: -float(rows[i]["score"]))[:3]]
+    mc = json.loads(r.stdout)["most_confident"]
+    assert mc["count"] == len(top) < len(ref)
+    assert mc["te_mm"]["median"] == pytest.approx(np.median(ref[top, 0]), abs=1e-3)
+    assert mc["re_deg"]["median"] == pytest.approx(np.median(ref[top, 1]), abs=0.01)
 
 
 @pytest.mark.parametrize("edit, words", [
