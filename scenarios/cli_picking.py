@@ -93,8 +93,9 @@ def cmd_export(args) -> int:
     return 0
 
 
-DEMO_REFINERS = ("none", "icp", "mlp", "waveletkan")
-"""The demo's comparison (issue 6); ``oracle`` is left to ``binpick compare`` to keep it short."""
+DEMO_REFINERS = ("none", "icp", "mlp", "waveletkan", "waveletkan+icp")
+"""The demo's comparison (issue 6): the coarse poses, ICP, a learned baseline, the paper's model
+alone and followed by ICP; ``oracle`` and ``transformer`` are left to ``binpick compare`` to keep it short."""
 
 
 def cmd_demo(args) -> int:
