@@ -28,8 +28,8 @@ ICP_POLISH = "+icp"
 POLISHED: tuple[str, ...] = tuple(name + ICP_POLISH for name in LEARNED)
 """Every learned refiner followed by the ICP baseline (:mod:`refiner.icp`), started from the learned
 refiner's poses; the confidence is ICP's (its inlier share and residual). The learned correction
-brings candidates into ICP's basin, and ICP's converged fits are the most accurate ones there are
-(see the README's "Refiners")."""
+brings candidates into ICP's basin, and ICP's converged fits are the most accurate poses of any
+refiner here (see the README's "Refiners")."""
 
 
 def learned_base(name: str) -> str | None:

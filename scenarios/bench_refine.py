@@ -2,8 +2,8 @@
 
 Latency is measured on real candidates of the dataset's first image (repeated to fill a batch of
 16 or 64), as the median of ``repeats`` runs, split into crop, features and network for the
-learned refiners (ICP, alone or after a network, reports one ``solve`` stage). Wall-clock seconds on this process's CPU
-threads (``torch.get_num_threads()``).
+learned refiners (ICP, alone or after a network, reports one ``solve`` stage). Wall-clock seconds
+on this process's CPU threads (``torch.get_num_threads()``).
 """
 from __future__ import annotations
 
@@ -78,7 +78,7 @@ def bench_refine(dataset: Path, proposals: str, refiners: list[str], repeats: in
         refine, net, meta = dataset_refiner(name)
         refined, _ = refine_results(dataset, estimates, refine, models)
         summary = dataset_summary(dataset, refined, models)
-        row = {"accuracy": {k: summary[k] for k in ("overall", "refinement_cases")},
+        row = {"accuracy": {k: summary[k] for k in ("overall", "refinement_cases", "most_confident")},
                "params": sum(p.numel() for p in net.parameters()) if net is not None else 0, "latency_ms": {}}
         for b, (obs, T0, ms) in batches.items():
             if name.endswith(ICP_POLISH) or name == "icp":

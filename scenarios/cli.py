@@ -277,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("refine", help="refine a dataset's proposals with a checkpoint; writes DATASET/refined/")
     p.add_argument("dataset")
     p.add_argument("--proposals", default="detector", help="SOURCE of DATASET/proposals/SOURCE.csv")
-    p.add_argument("--refiner", default=None, help="none, icp, a learned refiner (shipped weights), or NAME+icp (ICP from NAME's poses)")
+    p.add_argument("--refiner", default=None, help="none, icp, a learned refiner (shipped weights), or NAME+icp "
+                                                        "(ICP from NAME's poses)")
     p.add_argument("--checkpoint", default=None, help="weights for the learned refiner instead of the shipped ones")
     p.add_argument("--passes", type=int, default=1, help="learned refiners: refinement passes (default 1)")
     p.add_argument("--json", action="store_true")
@@ -286,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("pick", help="pick one scene with a refiner; one line per pick, JSON record with --out")
     p.add_argument("scenario")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--refiner", default="none", help="none, oracle, or a learned refiner (see 'binpick train')")
+    p.add_argument("--refiner", default="none", help="none, oracle, icp, a learned refiner (see 'binpick train') or NAME+icp")
     p.add_argument("--checkpoint", default=None, help="weights for a learned refiner (default: the shipped ones)")
     p.add_argument("--tool", default="auto", help="suction, jaw or auto")
     p.add_argument("--max-picks", type=int, default=None)

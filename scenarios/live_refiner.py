@@ -52,7 +52,8 @@ def pick_refiner(name: str, checkpoint: Path | None = None) -> LiveRefiner:
 
 
 def available_refiners() -> list[str]:
-    """Names usable right now: ``none``, ``oracle``, ``icp`` and every learned refiner with shipped weights."""
+    """Names usable right now: ``none``, ``oracle``, ``icp`` and every learned refiner with shipped
+    weights, alone and as ``NAME+icp``."""
     from refiner.checkpoint import shipped_weights
 
     return ["none", "oracle", "icp"] + [n for n in (*LEARNED, *POLISHED) if shipped_weights(learned_base(n)).exists()]

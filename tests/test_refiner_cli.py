@@ -97,7 +97,7 @@ def test_bench_refine_reports_accuracy_latency_split_and_sweep(dataset):
     none, wk = out["refiners"]["none"], out["refiners"]["waveletkan-compact"]
     assert none["params"] == 0 and wk["params"] > 1000
     assert none["accuracy"]["overall"]["count"] == wk["accuracy"]["overall"]["count"] > 3
-    assert "refinement_cases" in wk["accuracy"]
+    assert "refinement_cases" in wk["accuracy"] and wk["accuracy"]["most_confident"]["count"] > 0
     for b in ("16", "64"):
         lat = wk["latency_ms"][b]
         assert set(lat) == {"crop", "features", "network", "total"} and lat["total"] > 0
