@@ -85,6 +85,8 @@ class Correspondences(NamedTuple):
     """(B, K) distance to the nearest (seen) model point, metres."""
     d2_m2: torch.Tensor
     """(B, K, Q) squared distances (m^2, UNSEEN_M2 added to unseen model points), without gradient."""
+    seen: torch.Tensor
+    """(B, Q) bool: the model points that took part (all when no ``seen`` mask was given)."""
 
 
 def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, hard: bool = False,
@@ -108,7 +110,8 @@ def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, 
         alpha = torch.softmax(partial * (-1.0 / tau_m.pow(2)), dim=-1)
     qn = torch.cat([q, q_normals if q_normals is not None else torch.zeros_like(q)], dim=-1)
     target = alpha @ qn
-    return Correspondences(alpha, target[..., :3], target[..., 3:], d2.min(dim=-1).values.sqrt(), d2)
+    seen = torch.ones(q.shape[:2], dtype=torch.bool) if seen is None else seen
+    return Correspondences(alpha, target[..., :3], target[..., 3:], d2.min(dim=-1).values.sqrt(), d2, seen)
 
 
 def inlier_weight(d_m: torch.Tensor, tau_m: torch.Tensor) -> torch.Tensor:
@@ -163,7 +166,7 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     mean_conf = _wmean(c.confidence[..., None], c.valid.to(f.dtype))
     # model side: the share of camera-facing model points with an observed point within 3 mm
     d2_mo = corr.d2_m2.masked_fill(~c.valid[..., None], UNSEEN_M2).min(dim=1).values  # (B, Q)
-    facing = facing_camera(c).to(f.dtype)
+    facing = corr.seen.to(f.dtype)  # the camera-facing model points (point_features' mask)
     covered = (d2_mo < 0.003 ** 2).to(f.dtype)
     coverage = (covered * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
     # the point-to-plane normal equations of the soft correspondences, for the local update

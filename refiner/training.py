@@ -26,7 +26,8 @@ def make_samples(obs: SceneObservation, T0: np.ndarray, T_gt: np.ndarray, models
     syms = [torch.as_tensor(m.discrete if m.axis is None else m.symmetries, dtype=torch.float32) for m in models]
     T_gt_sym = closest_symmetric_gt(T0_t, torch.as_tensor(T_gt, dtype=torch.float32), syms)
     out = {f: getattr(inputs, f) for f in INPUT_FIELDS}
-    adds_points = torch.tensor(np.array([loss_points(m) for m in models]).reshape(len(models), -1, 3), dtype=torch.float32)
+    per_part = {id(m): loss_points(m) for m in models}  # once per part
+    adds_points = torch.tensor(np.array([per_part[id(m)] for m in models]).reshape(len(models), -1, 3), dtype=torch.float32)
     out.update(context=context, T0=T0_t, T_gt=T_gt_sym, adds_points=adds_points)
     return out
 

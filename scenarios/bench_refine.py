@@ -63,7 +63,7 @@ def bench_refine(dataset: Path, proposals: str, refiners: list[str], repeats: in
 
     from perception.object_model import load_bop_models
     from refiner.networks import NetConfig, RefinerNet
-    from refiner.registry import ICP_POLISH
+    from refiner.registry import learned_base
     from scenarios.bop_results import read_results
     from scenarios.pose_errors import dataset_summary
     from scenarios.refiner_jobs import dataset_refiner, refine_results
@@ -81,12 +81,12 @@ def bench_refine(dataset: Path, proposals: str, refiners: list[str], repeats: in
         row = {"accuracy": {k: summary[k] for k in ("overall", "refinement_cases", "most_confident")},
                "params": sum(p.numel() for p in net.parameters()) if net is not None else 0, "latency_ms": {}}
         for b, (obs, T0, ms) in batches.items():
-            if name.endswith(ICP_POLISH) or name == "icp":
-                lat = _function_latency(refine, obs, T0, ms, max(1, repeats // 3))
-            elif net is not None:
+            if net is not None and learned_base(name) == name:  # a network alone: split into its stages
                 lat = net_latency(net, obs, T0, ms, repeats)
-            else:
+            elif name == "none":
                 lat = {"total": 0.0}
+            else:  # ICP, alone or after a network
+                lat = _function_latency(refine, obs, T0, ms, max(1, repeats // 3))
             row["latency_ms"][str(b)] = {k: v * 1000 for k, v in lat.items()}
         out["refiners"][name] = row
     if sweep:
