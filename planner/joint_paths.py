@@ -38,7 +38,10 @@ def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[
     valid at the checking resolution. RRTConnect stops after ``iterations`` planner iterations (not
     a time budget: on a loaded machine a time limit would change which paths are found, and so a
     campaign's results), with :data:`SAFETY_TIMEOUT_S` only as a guard. The path is shortened by
-    OMPL's simplifier (a fixed number of steps, seeded: the same path on any machine load).
+    OMPL's simplifier (a fixed number of steps, seeded: the same path on any machine load). A
+    straight segment from start to goal that is free at the checking resolution is the path itself
+    (two waypoints): most moves above the bin are, and the search and simplifier would check thousands of
+    states to find that same segment.
     """
     q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
     n = len(q_start)
@@ -61,6 +64,9 @@ def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[
     ss.setPlanner(og.RRTConnect(si))
     _seed(seed)
     try:
+        ss.setup()
+        if si.checkMotion(start, goal):  # the straight segment is free: nothing shorter to find
+            return np.array([q_start, q_goal])
         count = [0]
 
         def stop() -> bool:

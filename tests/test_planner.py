@@ -11,7 +11,7 @@ from cell.se3 import make_T, rot_x
 from planner.collision_scene import CollisionScene, EstimatedPart, in_collision
 from planner.pick_planner import PickPlanner, PlanCandidate
 from planner.grasps import part_grasps
-from planner.joint_paths import plan_joint_path
+from planner.joint_paths import CHECK_RESOLUTION, plan_joint_path
 from planner.robot_model import RobotModel, joint_limits
 from planner.trajectories import JointLimits, time_path
 
@@ -190,6 +190,23 @@ def test_paths_do_not_depend_on_how_fast_the_machine_checks_states():
     slow = plan_joint_path(a, b, slow_wall, lo, hi, seed=5)
     assert fast is not None and np.array_equal(fast, slow)
     assert plan_joint_path(a, b, lambda q: abs(q[0]) > 0.3, lo, hi, seed=5, iterations=3) is None  # no way through
+
+
+def test_a_free_straight_segment_is_the_path_and_a_blocked_one_is_planned_around():
+    lo, hi = -np.full(6, 1.0), np.full(6, 1.0)
+    a, b = np.array([-0.8, 0, 0, 0, 0, 0]), np.array([0.8, 0, 0, 0, 0, 0])
+    checked = []
+    free = plan_joint_path(a, b, lambda q: checked.append(q) or True, lo, hi)
+    assert np.array_equal(free, np.array([a, b]))
+    step = CHECK_RESOLUTION * np.linalg.norm(hi - lo)  # OMPL's resolution is a share of the space's extent
+    assert len(checked) < 1.2 * np.linalg.norm(b - a) / step + 10  # checked once along the segment, not searched
+
+    def wall(q):
+        return not (abs(q[0]) < 0.3 and q[1] < 0.8)
+    path = plan_joint_path(a, b, wall, lo, hi, seed=5)
+    assert path is not None and len(path) > 2
+    for p, q in zip(path[:-1], path[1:]):  # every segment free at a resolution finer than OMPL's
+        assert all(wall(p + s * (q - p)) for s in np.linspace(0, 1, 400))
 
 
 def test_cloud_points_in_the_target_segment_are_its_own_and_a_close_neighbour_is_an_obstacle():
