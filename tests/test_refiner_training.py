@@ -118,8 +118,8 @@ def _rotation_perturbed_samples(seeds):
 
 def test_on_clean_crops_the_refiner_learns_rotation_too():
     """With only the part's own camera-facing points in the crops, a trained WaveletKAN corrects the
-    rotation as well as the translation, so the update, the features and the loss carry rotation:
-    what keeps the refiners from learning it in the bins is the clutter in the crops (see the README)."""
+    rotation as well as the translation, so the update and the loss carry rotation; in the bins the
+    noise of the observed normals and points keeps it from being learned (see the README)."""
     from refiner.loss import geodesic
 
     train_set, test_set = _rotation_perturbed_samples(range(150)), _rotation_perturbed_samples(range(5000, 5040))
