@@ -50,7 +50,10 @@ def read_results(path: Path, known_obj_ids) -> list[Estimate]:
     """Parse and validate a results CSV; ``known_obj_ids`` are the dataset's objects."""
     path = Path(path)
     if not path.is_file():
-        raise ResultsError(f"{path}: no such results file")
+        there = sorted(p.stem for p in path.parent.glob("*.csv")) if path.parent.is_dir() else []
+        hint = f"; {path.parent} holds: {', '.join(there)}" if there else (
+            "; write proposals with 'binpick propose DATASET --source SOURCE'" if path.parent.name == "proposals" else "")
+        raise ResultsError(f"{path}: no such results file{hint}")
     known = set(known_obj_ids)
     out = []
     with path.open(newline="") as f:
