@@ -40,8 +40,8 @@ def plan_joint_path(q_start: np.ndarray, q_goal: np.ndarray, is_valid: Callable[
     campaign's results), with :data:`SAFETY_TIMEOUT_S` only as a guard. The path is shortened by
     OMPL's simplifier (a fixed number of steps, seeded: the same path on any machine load). A
     straight segment from start to goal that is free at the checking resolution is the path itself
-    (two waypoints): most moves above the bin are, and the search and simplifier would check thousands of
-    states to find that same segment.
+    (two waypoints), without the search and the simplifier, which would check thousands of states to
+    find that same segment.
     """
     q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
     n = len(q_start)

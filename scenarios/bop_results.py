@@ -51,8 +51,9 @@ def read_results(path: Path, known_obj_ids) -> list[Estimate]:
     path = Path(path)
     if not path.is_file():
         there = sorted(p.stem for p in path.parent.glob("*.csv")) if path.parent.is_dir() else []
-        hint = f"; {path.parent} holds: {', '.join(there)}" if there else (
-            "; write proposals with 'binpick propose DATASET --source SOURCE'" if path.parent.name == "proposals" else "")
+        hint = f"; {path.parent} holds: {', '.join(there)}" if there else ""
+        if not there and path.parent.name == "proposals":
+            hint = "; write proposals with 'binpick propose DATASET --source SOURCE'"
         raise ResultsError(f"{path}: no such results file{hint}")
     known = set(known_obj_ids)
     out = []
