@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 
 from cell.se3 import inv_T, look_at_T
@@ -130,6 +131,15 @@ def depth_normals(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
     flip = np.sum(n * pts, axis=-1) > 0
     n[flip] *= -1
     return n
+
+
+def smoothed_depth_normals(depth_m: np.ndarray, K: np.ndarray, diameter_px: int = 7, sigma_m: float = 0.004) -> np.ndarray:
+    """(H, W, 3) :func:`depth_normals` of the depth after an edge-preserving bilateral filter (OpenCV;
+    ``diameter_px`` neighbourhood, depths more than a few ``sigma_m`` apart do not mix), so the sensor's
+    per-pixel noise does not turn each normal: on dense piles at the true poses a median 11 degrees
+    from the model's normals, against 34 for the raw depth's one-pixel central differences."""
+    smooth = cv2.bilateralFilter(depth_m.astype(np.float32), diameter_px, sigma_m, diameter_px)
+    return depth_normals(np.where(depth_m > 0, smooth, 0.0), K)
 
 
 def backproject_K(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None):

@@ -14,9 +14,10 @@ import torch
 
 from refiner.networks import NetConfig, RefinerNet
 
-FORMAT = "binpick-refiner-2"
+FORMAT = "binpick-refiner-3"
 """Version of the network's inputs and layout; 2: normal-weighted correspondences over 256 camera-facing
-model points. A checkpoint of another version was trained on other features and is refused."""
+model points; 3: observed normals from the bilateral-filtered depth, the Gauss-Newton feature on the
+model's normals. A checkpoint of another version was trained on other features and is refused."""
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """The shipped weights: ``WEIGHTS_DIR / NAME.pt`` for every learned refiner."""
 

@@ -172,9 +172,11 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     # the point-to-plane normal equations of the soft correspondences, for the local update
     # [Exp(w) | d] that moves the model onto the observation: J_i = [q_i x n_i, n_i] (q_i ~ p_i),
     # e_i = (p_i - q_i) . n_i, in radius units; b = sum w J e, JtJ, and one damped Gauss-Newton step
+    # on the model's normals, exact where the observed ones are noisy
     p_n = c.points / c.radius_m[:, None, None]
-    e = -(f[..., 9:12] * c.normals).sum(-1)
-    J = torch.cat([torch.cross(p_n, c.normals, dim=-1), c.normals], dim=-1)
+    n_model = torch.nn.functional.normalize(corr.target_normal, dim=-1)
+    e = -(f[..., 9:12] * n_model).sum(-1)
+    J = torch.cat([torch.cross(p_n, n_model, dim=-1), n_model], dim=-1)
     b_gn = _wmean(J * e[..., None], trim_w)
     JtJ = torch.einsum("bki,bkj,bk->bij", J, J, trim_w) / trim_w.sum(1).clamp_min(1e-6)[:, None, None]
     damp = 1e-2 * JtJ.diagonal(dim1=1, dim2=2).mean(-1).clamp_min(1e-6)[:, None, None] * torch.eye(6)

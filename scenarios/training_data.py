@@ -20,9 +20,9 @@ from scenarios.spec import ScenarioError, load_scenario
 
 VERSION = 2
 """Bump when the simulated dataset or its proposals change."""
-SAMPLES_VERSION = 3
+SAMPLES_VERSION = 4
 """Bump when the candidate sampling or the stored refiner inputs change (3: 256 camera-facing model
-points per candidate and the whole-surface points of the ADD-S loss)."""
+points per candidate and the whole-surface points of the ADD-S loss; 4: smoothed observed normals)."""
 DEFAULT_SCENARIO = "training"
 
 

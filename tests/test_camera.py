@@ -55,3 +55,22 @@ def test_mount_pose_looks_at_target():
     assert T[0, 3] < 0.4  # leans toward the robot side (azimuth 180)
     assert np.allclose(inv_T(T) @ T, np.eye(4))
     assert np.allclose(make_T(), np.eye(4))
+
+
+def test_smoothed_normals_of_a_noisy_tilted_plane_are_closer_to_its_normal_and_keep_a_step():
+    from perception.camera import depth_normals, smoothed_depth_normals
+
+    K = np.array([[600.0, 0, 160], [0, 600.0, 120], [0, 0, 1]])
+    v, u = np.mgrid[0:240, 0:320].astype(float)
+    x, y = (u - 160) / 600, (v - 120) / 600
+    n_true = np.array([0.0, np.sin(0.4), -np.cos(0.4)])  # a plane tilted 23 degrees, facing the camera
+    z = 0.7 / (np.cos(0.4) - np.sin(0.4) * y)  # the plane n . p = -0.7 along each pixel's ray (x, y, 1) z
+    z[:, 200:] += 0.05  # a 5 cm step: the filter must not blend across it
+    noisy = z + np.random.default_rng(0).normal(0, 0.0008, z.shape)
+    plane = (slice(20, 220), slice(20, 180))
+    def angle(n):
+        return np.degrees(np.arccos(np.clip(np.abs(n[plane] @ n_true), -1, 1)))
+    raw, smooth = angle(depth_normals(noisy, K)), angle(smoothed_depth_normals(noisy, K))
+    assert np.median(smooth) < 0.5 * np.median(raw)
+    beyond = smoothed_depth_normals(noisy, K)[20:220, 205:300]  # the far side of the step is a plane too
+    assert np.median(np.degrees(np.arccos(np.clip(np.abs(beyond @ n_true), -1, 1)))) < 0.5 * np.median(raw)
