@@ -133,13 +133,43 @@ def depth_normals(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
     return n
 
 
-def smoothed_depth_normals(depth_m: np.ndarray, K: np.ndarray, diameter_px: int = 7, sigma_m: float = 0.004) -> np.ndarray:
+def depth_normals_at(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """(N, 3) :func:`depth_normals` at the (N, 2) (row, col) ``pixels`` only, value for value the same
+    (the same arithmetic on each pixel's four neighbours), without the normals of every other pixel."""
+    H, W = depth_m.shape
+    r, c = np.asarray(pixels, int).T
+    inner = (c > 0) & (c < W - 1) & (r > 0) & (r < H - 1)
+
+    def point(rr, cc):
+        rr, cc = np.clip(rr, 0, H - 1), np.clip(cc, 0, W - 1)
+        ray = np.stack([(cc.astype(np.float64) - K[0, 2]) / K[0, 0], (rr.astype(np.float64) - K[1, 2]) / K[1, 1],
+                        np.ones(len(rr))], axis=-1)
+        return ray * depth_m[rr, cc][:, None], depth_m[rr, cc] > 0
+
+    p, valid = point(r, c)
+    (right, vr), (left, vl), (down, vd), (up, vu) = point(r, c + 1), point(r, c - 1), point(r + 1, c), point(r - 1, c)
+    n = np.cross(right - left, down - up)
+    ok = inner & valid & vr & vl & vd & vu
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.where(ok[:, None] & (norm > 1e-12), n / np.maximum(norm, 1e-12), 0.0)
+    n[np.sum(n * p, axis=-1) > 0] *= -1
+    return n
+
+
+def _bilateral(depth_m: np.ndarray, diameter_px: int, sigma_m: float) -> np.ndarray:
+    smooth = cv2.bilateralFilter(depth_m.astype(np.float32), diameter_px, sigma_m, diameter_px)
+    return np.where(depth_m > 0, smooth, 0.0)
+
+
+def smoothed_depth_normals(depth_m: np.ndarray, K: np.ndarray, diameter_px: int = 7, sigma_m: float = 0.004,
+                           pixels: np.ndarray | None = None) -> np.ndarray:
     """(H, W, 3) :func:`depth_normals` of the depth after an edge-preserving bilateral filter (OpenCV;
     ``diameter_px`` neighbourhood, depths more than a few ``sigma_m`` apart do not mix), so the sensor's
     per-pixel noise does not turn each normal: on dense piles at the true poses a median 11 degrees
-    from the model's normals, against 34 for the raw depth's one-pixel central differences."""
-    smooth = cv2.bilateralFilter(depth_m.astype(np.float32), diameter_px, sigma_m, diameter_px)
-    return depth_normals(np.where(depth_m > 0, smooth, 0.0), K)
+    from the model's normals, against 34 for the raw depth's one-pixel central differences. With
+    ``pixels`` (N, 2) (row, col): the (N, 3) normals there only (:func:`depth_normals_at`)."""
+    smooth = _bilateral(depth_m, diameter_px, sigma_m)
+    return depth_normals(smooth, K) if pixels is None else depth_normals_at(smooth, K, pixels)
 
 
 def backproject_K(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None):

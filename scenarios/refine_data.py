@@ -26,7 +26,7 @@ def observation_from_arrays(depth_m: np.ndarray, K: np.ndarray, confidence: np.n
     mask = np.zeros(depth_m.shape, bool)
     mask[::STRIDE, ::STRIDE] = True
     pts, px = backproject_K(depth_m, K, mask)
-    normals = smoothed_depth_normals(depth_m, K)[px[:, 0], px[:, 1]]
+    normals = smoothed_depth_normals(depth_m, K, pixels=px)
     conf = confidence[px[:, 0], px[:, 1]] if confidence is not None else np.ones(len(pts))
     colours = rgb[px[:, 0], px[:, 1]] if rgb is not None else np.full((len(pts), 3), 128, np.uint8)
     return SceneObservation(pts, normals, conf, colours, T_cam_world @ T_world_bin, tuple(bin_size_m), px)
