@@ -116,26 +116,14 @@ def depth_normals(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
 
     Oriented towards the camera; zero where a neighbour has no return or the surface is degenerate.
     """
-    pts = rays_from_K(K, *depth_m.shape) * depth_m[..., None]
-    dx = np.zeros_like(pts)
-    dy = np.zeros_like(pts)
-    dx[:, 1:-1] = pts[:, 2:] - pts[:, :-2]
-    dy[1:-1] = pts[2:] - pts[:-2]
-    n = np.cross(dx, dy)
-    valid = depth_m > 0
-    ok = valid.copy()
-    ok[:, 1:-1] &= valid[:, 2:] & valid[:, :-2]
-    ok[1:-1] &= valid[2:] & valid[:-2]
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    n = np.where(ok[..., None] & (norm > 1e-12), n / np.maximum(norm, 1e-12), 0.0)
-    flip = np.sum(n * pts, axis=-1) > 0
-    n[flip] *= -1
-    return n
+    H, W = depth_m.shape
+    return depth_normals_at(depth_m, K, np.argwhere(np.ones((H, W), bool))).reshape(H, W, 3)
 
 
 def depth_normals_at(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    """(N, 3) :func:`depth_normals` at the (N, 2) (row, col) ``pixels`` only, value for value the same
-    (the same arithmetic on each pixel's four neighbours), without the normals of every other pixel."""
+    """(N, 3) :func:`depth_normals` at the (N, 2) (row, col) ``pixels`` only: the cross product of the
+    differences of the back-projected left/right and up/down neighbours, unit length, towards the
+    camera; zero on the image border, next to a pixel without return, or where it is degenerate."""
     H, W = depth_m.shape
     r, c = np.asarray(pixels, int).T
     inner = (c > 0) & (c < W - 1) & (r > 0) & (r < H - 1)

@@ -76,14 +76,20 @@ def test_smoothed_normals_of_a_noisy_tilted_plane_are_closer_to_its_normal_and_k
     assert np.median(np.degrees(np.arccos(np.clip(np.abs(beyond @ n_true), -1, 1)))) < 0.5 * np.median(raw)
 
 
-def test_normals_at_some_pixels_equal_those_of_the_whole_image():
+def test_normals_at_some_pixels_equal_those_of_the_whole_image_and_of_the_plane():
     from perception.camera import depth_normals, depth_normals_at, smoothed_depth_normals
 
     rng = np.random.default_rng(1)
     K = np.array([[300.0, 0, 80.3], [0, 300.0, 60.7], [0, 0, 1]])
-    depth = rng.uniform(0.5, 0.6, (120, 160))
+    v, u = np.mgrid[0:120, 0:160].astype(float)
+    n_true = np.array([0.0, np.sin(0.3), -np.cos(0.3)])  # a tilted plane n . p = -0.55, facing the camera
+    depth = 0.55 / (np.cos(0.3) - np.sin(0.3) * (v - K[1, 2]) / K[1, 1])
     depth[rng.random(depth.shape) < 0.1] = 0.0  # holes: their neighbours get no normal
     px = np.vstack([np.argwhere(np.ones(depth.shape, bool))[::7], [[0, 0], [119, 159], [0, 80], [60, 159]]])
-    assert np.array_equal(depth_normals_at(depth, K, px), depth_normals(depth, K)[px[:, 0], px[:, 1]])
+    at = depth_normals_at(depth, K, px)
+    assert np.array_equal(at, depth_normals(depth, K)[px[:, 0], px[:, 1]])
     assert np.array_equal(smoothed_depth_normals(depth, K, pixels=px), smoothed_depth_normals(depth, K)[px[:, 0], px[:, 1]])
-    assert (np.abs(depth_normals_at(depth, K, px)).sum(axis=1) == 0).any()  # borders and holes are zero
+    zero = np.abs(at).sum(axis=1) == 0
+    border = (px[:, 0] == 0) | (px[:, 0] == 119) | (px[:, 1] == 0) | (px[:, 1] == 159)
+    assert zero[border].all() and zero.any() and not zero.all()
+    assert np.allclose(at[~zero], n_true, atol=1e-9)  # exact on a plane
