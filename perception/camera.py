@@ -144,11 +144,6 @@ def depth_normals_at(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> 
     return n
 
 
-def _bilateral(depth_m: np.ndarray, diameter_px: int, sigma_m: float) -> np.ndarray:
-    smooth = cv2.bilateralFilter(depth_m.astype(np.float32), diameter_px, sigma_m, diameter_px)
-    return np.where(depth_m > 0, smooth, 0.0)
-
-
 def smoothed_depth_normals(depth_m: np.ndarray, K: np.ndarray, diameter_px: int = 7, sigma_m: float = 0.004,
                            pixels: np.ndarray | None = None) -> np.ndarray:
     """(H, W, 3) :func:`depth_normals` of the depth after an edge-preserving bilateral filter (OpenCV;
@@ -156,7 +151,8 @@ def smoothed_depth_normals(depth_m: np.ndarray, K: np.ndarray, diameter_px: int 
     per-pixel noise does not turn each normal: on dense piles at the true poses a median 11 degrees
     from the model's normals, against 34 for the raw depth's one-pixel central differences. With
     ``pixels`` (N, 2) (row, col): the (N, 3) normals there only (:func:`depth_normals_at`)."""
-    smooth = _bilateral(depth_m, diameter_px, sigma_m)
+    smooth = cv2.bilateralFilter(depth_m.astype(np.float32), diameter_px, sigma_m, diameter_px)
+    smooth = np.where(depth_m > 0, smooth, 0.0)
     return depth_normals(smooth, K) if pixels is None else depth_normals_at(smooth, K, pixels)
 
 
