@@ -8,11 +8,12 @@ centre" convention back-projection is off by millimetres at oblique views.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import cv2
 import numpy as np
 
-from cell.se3 import inv_T, look_at_T
+from cell.se3 import cross3, inv_T, look_at_T
 from cell.world import World
 
 GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -106,24 +107,38 @@ def pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
 
 
 def rays_from_K(K: np.ndarray, height_px: int, width_px: int) -> np.ndarray:
-    """(H, W, 3) camera-frame directions with z = 1 for every pixel of a (3, 3) camera matrix."""
+    """(H, W, 3) camera-frame directions with z = 1 for every pixel of a (3, 3) camera matrix
+    (read-only: one array per camera, computed once)."""
+    return _rays(tuple(np.asarray(K, float).ravel()), height_px, width_px)
+
+
+@functools.lru_cache(maxsize=8)
+def _rays(K_flat: tuple, height_px: int, width_px: int) -> np.ndarray:
+    fx, _, cx, _, fy, cy = K_flat[:6]
     v, u = np.mgrid[0:height_px, 0:width_px].astype(np.float64)
-    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    rays = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)], axis=-1)
+    rays.flags.writeable = False
+    return rays
 
 
 def depth_normals(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(H, W, 3) unit surface normals from an organised depth map (central differences), camera frame.
 
-    Oriented towards the camera; zero where a neighbour has no return or the surface is degenerate.
+    Oriented towards the camera; zero on the image border, next to a pixel without return, or where
+    the surface is degenerate. The neighbours are gathered by slicing the back-projected image.
     """
     H, W = depth_m.shape
-    return depth_normals_at(depth_m, K, np.argwhere(np.ones((H, W), bool))).reshape(H, W, 3)
+    P = rays_from_K(K, H, W) * depth_m[..., None]
+    valid = depth_m > 0
+    inner = (slice(1, -1), slice(1, -1))
+    ok = valid[inner] & valid[1:-1, 2:] & valid[1:-1, :-2] & valid[2:, 1:-1] & valid[:-2, 1:-1]
+    n = np.zeros((H, W, 3))
+    n[inner] = _unit_normals(P[inner], P[1:-1, 2:], P[1:-1, :-2], P[2:, 1:-1], P[:-2, 1:-1], ok)
+    return n
 
 
 def depth_normals_at(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    """(N, 3) :func:`depth_normals` at the (N, 2) (row, col) ``pixels`` only: the cross product of the
-    differences of the back-projected left/right and up/down neighbours, unit length, towards the
-    camera; zero on the image border, next to a pixel without return, or where it is degenerate."""
+    """(N, 3) :func:`depth_normals` at the (N, 2) (row, col) ``pixels`` only (the same values)."""
     H, W = depth_m.shape
     r, c = np.asarray(pixels, int).T
     inner = (c > 0) & (c < W - 1) & (r > 0) & (r < H - 1)
@@ -136,10 +151,16 @@ def depth_normals_at(depth_m: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> 
 
     p, valid = point(r, c)
     (right, vr), (left, vl), (down, vd), (up, vu) = point(r, c + 1), point(r, c - 1), point(r + 1, c), point(r - 1, c)
-    n = np.cross(right - left, down - up)
-    ok = inner & valid & vr & vl & vd & vu
+    return _unit_normals(p, right, left, down, up, inner & valid & vr & vl & vd & vu)
+
+
+def _unit_normals(p, right, left, down, up, ok) -> np.ndarray:
+    """(..., 3) unit normals, towards the camera, of the surface through the back-projected points
+    ``p`` (..., 3) from their right, left, lower and upper neighbours' points: the cross product of
+    the differences; zero where not ``ok`` (...) or degenerate."""
+    n = cross3(right - left, down - up)
     norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    n = np.where(ok[:, None] & (norm > 1e-12), n / np.maximum(norm, 1e-12), 0.0)
+    n = np.where(ok[..., None] & (norm > 1e-12), n / np.maximum(norm, 1e-12), 0.0)
     n[np.sum(n * p, axis=-1) > 0] *= -1
     return n
 

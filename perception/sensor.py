@@ -15,6 +15,7 @@ Each surviving pixel gets a confidence in [0, 1] from its incidence angle, its l
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import warnings
 
 import cv2
@@ -175,18 +176,13 @@ def _confidence(z, valid, theta, material, full_rad, params: SensorParams) -> np
     c_full = np.cos(full_rad)
     inc = np.clip((np.cos(theta) - c_full) / (1.0 - c_full), 0.0, 1.0)
     tol = 3 * axial_sigma_m(np.where(valid, z, 0.4), theta, params) + 2e-3
-    consistent = np.zeros_like(z)
-    count = np.zeros_like(z)
-    zp = np.pad(np.where(valid, z, np.nan), 2, mode="constant", constant_values=np.nan)
+    # neighbours without a return (and beyond the border) are infinitely far: never consistent
+    zp = np.pad(np.where(valid, z, np.inf), 2, mode="constant", constant_values=np.inf)
     H, W = z.shape
-    for dv in range(-2, 3):
-        for du in range(-2, 3):
-            if dv == 0 and du == 0:
-                continue
-            nb = zp[2 + dv:2 + dv + H, 2 + du:2 + du + W]
-            ok = np.isfinite(nb)
-            count += 1
-            consistent += ok & (np.abs(np.nan_to_num(nb) - z) < tol)
-    isolation = consistent / np.maximum(count, 1)
+    consistent = np.zeros(z.shape, np.uint8)
+    for dv, du in itertools.product(range(-2, 3), repeat=2):
+        if dv or du:
+            consistent += np.abs(zp[2 + dv:2 + dv + H, 2 + du:2 + du + W] - z) < tol
+    isolation = consistent / 24.0  # the 5 x 5 neighbourhood's 24 others
     mat = MATERIAL_CONFIDENCE[np.clip(material, 0, 2)]
     return np.where(valid, np.clip(inc * isolation * mat, 0.0, 1.0), 0.0)

@@ -105,3 +105,17 @@ def test_holes_and_determinism():
     b = apply_sensor(rgb, depth, mat, INTR, params, np.random.default_rng(5))
     assert a.dropped.any()
     assert np.array_equal(a.depth_m, b.depth_m)
+
+
+def test_confidence_counts_the_consistent_returns_among_the_24_neighbours():
+    from perception.sensor import _confidence
+
+    z = np.full((60, 80), 0.8)
+    z[20:25, 20:25] = 0.0  # a 5 x 5 hole around (22, 22) ...
+    z[22, 22] = 0.8  # ... with one return left in its centre: no consistent neighbour
+    z[40, 42:] = 0.9  # 10 cm behind: 1 of (40, 40)'s 24 neighbours, 3 of (41, 42)'s
+    zero = np.zeros_like(z)  # incidence 0 and matte: the confidence is the consistent share alone
+    conf = _confidence(z, z > 0, zero, zero.astype(int), np.radians(80.0), only())
+    assert conf[22, 22] == 0.0 and conf[10, 60] == 1.0
+    assert conf[40, 40] == 23 / 24 and conf[41, 42] == 21 / 24
+    assert conf[0, 0] == 8 / 24 and conf[0, 40] == 14 / 24  # beyond the image counts as no return
