@@ -24,14 +24,15 @@ def footprint_mask(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], cel
     cols = int(round(spec.inner_width_m / cell_m))
     mask = np.zeros((rows, cols), np.uint8)
     origin = np.array([-spec.inner_length_m / 2, -spec.inner_width_m / 2])
+    hulls = []
     for model, T in parts:
         for piece in model.pieces:
             xy = transform_points(T, piece.vertices)[:, :2]
             rc = (xy - origin) / cell_m - 0.5  # cell (i, j) has its centre at (i, j)
-            hull = cv2.convexHull(rc[:, ::-1].astype(np.float32))[:, 0].astype(np.float64)  # (col, row)
-            inner = _shrink_convex(hull, 0.5)
-            if inner is not None:
-                cv2.fillConvexPoly(mask, np.round(inner * 16).astype(np.int32), 1, shift=4)
+            hulls.append(cv2.convexHull(rc[:, ::-1].astype(np.float32))[:, 0].astype(np.float64))  # (col, row)
+    for inner in _shrink_convex_all(hulls, 0.5):
+        if inner is not None:
+            cv2.fillConvexPoly(mask, np.round(inner * 16).astype(np.int32), 1, shift=4)
     return mask
 
 
@@ -41,26 +42,53 @@ def _shrink_convex(poly: np.ndarray, d: float) -> np.ndarray | None:
     OpenCV fills every pixel the outline touches; shrinking by half a pixel makes the fill count
     the cells whose centres lie inside, so areas come out unbiased.
     """
-    K = len(poly)
-    if K < 3:
-        return None
-    nxt = np.r_[1:K, 0]  # the next vertex (what np.roll(., -1) gives), by index: roll is slow
-    prev = np.r_[K - 1, 0:K - 1]  # the edge before each vertex
-    area2 = np.sum(poly[:, 0] * poly[nxt, 1] - poly[nxt, 0] * poly[:, 1])
-    sign = 1.0 if area2 > 0 else -1.0
+    return _shrink_convex_all([poly], d)[0]
+
+
+def _shrink_convex_all(polys: list[np.ndarray], d: float) -> list[np.ndarray | None]:
+    """:func:`_shrink_convex` of each convex (K_i, 2) polygon, all in one pass of array operations
+    (a pile has hundreds of convex pieces; per polygon the calls cost more than the arithmetic)."""
+    out: list[np.ndarray | None] = [None] * len(polys)
+    use = [i for i, p in enumerate(polys) if len(p) >= 3]
+    if not use:
+        return out
+    poly = np.concatenate([polys[i] for i in use])
+    nxt, prev, starts = _cyclic_neighbours([len(polys[i]) for i in use])
+    area2 = np.add.reduceat(poly[:, 0] * poly[nxt, 1] - poly[nxt, 0] * poly[:, 1], starts)
+    sign = np.where(area2 > 0, 1.0, -1.0)
     edges = poly[nxt] - poly
-    normals = sign * np.column_stack([edges[:, 1], -edges[:, 0]]) / np.maximum(np.linalg.norm(edges, axis=1), 1e-12)[:, None]
+    sizes = np.diff(np.r_[starts, len(poly)])
+    normals = np.repeat(sign, sizes)[:, None] * np.column_stack([edges[:, 1], -edges[:, 0]]) \
+        / np.maximum(np.linalg.norm(edges, axis=1), 1e-12)[:, None]
     # inward normal is -normals; each edge line moves by d inward: n . x = n . p - d
     n = -normals
     c = np.sum(n * poly, axis=1) + d
     A = np.stack([n[prev], n], axis=1)  # (K, 2, 2): the two offset lines meeting at each vertex
     ok = np.abs(np.linalg.det(A)) >= 1e-12
-    if ok.sum() < 3:
-        return None
-    out = np.linalg.solve(A[ok], np.stack([c[prev], c], axis=1)[ok][..., None])[..., 0]
-    nxt = np.r_[1:len(out), 0]
-    area_out = np.sum(out[:, 0] * out[nxt, 1] - out[nxt, 0] * out[:, 1])
-    return out if np.sign(area_out) == np.sign(area2) and abs(area_out) > 1e-9 else None
+    piece = np.repeat(np.arange(len(use)), sizes)
+    enough = np.bincount(piece[ok], minlength=len(use)) >= 3
+    ok &= enough[piece]
+    if not ok.any():
+        return out
+    corners = np.linalg.solve(A[ok], np.stack([c[prev], c], axis=1)[ok][..., None])[..., 0]
+    kept = np.flatnonzero(enough)
+    nxt2, _, starts2 = _cyclic_neighbours(np.bincount(piece[ok], minlength=len(use))[kept])
+    area_out = np.add.reduceat(corners[:, 0] * corners[nxt2, 1] - corners[nxt2, 0] * corners[:, 1], starts2)
+    for j, k in enumerate(kept):
+        if np.sign(area_out[j]) == np.sign(area2[k]) and abs(area_out[j]) > 1e-9:
+            out[use[k]] = corners[starts2[j]:starts2[j + 1] if j + 1 < len(starts2) else len(corners)]
+    return out
+
+
+def _cyclic_neighbours(sizes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(next, previous, first) row indices of polygons of ``sizes`` vertices stacked in one array:
+    each vertex's successor and predecessor within its own polygon, and each polygon's first row."""
+    sizes = np.asarray(sizes, int)
+    starts = np.r_[0, np.cumsum(sizes)[:-1]]
+    base = np.repeat(starts, sizes)
+    local = np.arange(len(base)) - base
+    size = np.repeat(sizes, sizes)
+    return base + (local + 1) % size, base + (local - 1) % size, starts
 
 
 def occupancy(spec: BinSpec, parts: list[tuple[PartModel, np.ndarray]], cell_m: float = CELL_M) -> float:

@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from cell.se3 import cross3
 from cell.symmetry import axis_permutation_rotations
@@ -22,6 +23,7 @@ SCORE_CAP_M = 0.005
 """Per-point distance cap in the hypothesis score (robust to leaked points)."""
 FREE_SPACE_PENALTY_M = 0.01
 """Score penalty for a pose all of whose visible points the sensor saw through (render-and-compare)."""
+_EYE6 = np.eye(6)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,7 +58,33 @@ def _visible(model: ObjectModel, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarr
     p = model.points_m @ R.T + t
     n = model.normals @ R.T
     facing = np.einsum("ij,ij->i", n, p) < 0
-    return (p[facing], n[facing]) if facing.sum() >= 20 else (p, n)
+    return (p[facing], n[facing]) if np.count_nonzero(facing) >= 20 else (p, n)
+
+
+def quantile_linear(x: np.ndarray, q: float) -> float:
+    """``np.quantile(x, q)`` of a 1-D float array (the default "linear" method, the same arithmetic)
+    from a partial sort of the two neighbouring order statistics, without its general machinery
+    (it costs more than the partition for the few hundred distances of an ICP step)."""
+    n = len(x)
+    virtual = (n - 1) * q
+    if virtual >= n - 1:
+        return float(np.max(x))
+    if virtual < 0:
+        return float(np.min(x))
+    k = int(np.floor(virtual))
+    part = np.partition(x, (k, k + 1))
+    a, b, gamma = float(part[k]), float(part[k + 1]), virtual - k
+    diff = b - a
+    return b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma
+
+
+def median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D float array without NaNs (the same value), from a partial sort."""
+    n = len(x)
+    if n % 2:
+        return float(np.partition(x, n // 2)[n // 2])
+    part = np.partition(x, (n // 2 - 1, n // 2))
+    return (float(part[n // 2 - 1]) + float(part[n // 2])) / 2
 
 
 def point_to_plane_step(src: np.ndarray, normals: np.ndarray, dst: np.ndarray, weights: np.ndarray,
@@ -66,15 +94,14 @@ def point_to_plane_step(src: np.ndarray, normals: np.ndarray, dst: np.ndarray, w
     One damped Gauss-Newton step of sum w ((x + w x x + d - dst) . n)^2, rotating about the centroid
     of ``src`` (well conditioned), the rotation step clamped to ``max_angle_rad``.
     """
-    from scipy.spatial.transform import Rotation
-
     c = src.mean(axis=0)
     q = src - c
     sw = np.sqrt(weights)[:, None]
-    A = np.hstack([cross3(q, normals), normals]) * sw
+    A = np.empty((len(src), 6))
+    A[:, :3], A[:, 3:] = cross3(q, normals) * sw, normals * sw
     b = -np.einsum("ij,ij->i", src - dst, normals) * sw[:, 0]
     H = A.T @ A
-    x = np.linalg.solve(H + 1e-6 * np.trace(H) / 6 * np.eye(6) + 1e-12 * np.eye(6), A.T @ b)
+    x = np.linalg.solve(H + 1e-6 * np.trace(H) / 6 * _EYE6 + 1e-12 * _EYE6, A.T @ b)
     w = x[:3]
     ang = np.linalg.norm(w)
     if ang > max_angle_rad:
@@ -103,8 +130,8 @@ def _icp(seg: np.ndarray, tree_seg: cKDTree, model: ObjectModel, R, t, iteration
     for _ in range(iterations):
         vis, nrm = _visible(model, R, t)
         d, idx = cKDTree(vis).query(seg)
-        keep = d <= np.quantile(d, trim)
-        scale = max(np.median(d[keep]), 5e-4)
+        keep = d <= quantile_linear(d, trim)
+        scale = max(median(d[keep]), 5e-4)
         w = np.minimum(1.0, 1.5 * scale / np.maximum(d[keep], 1e-9))  # Huber
         dR, dt = point_to_plane_step(vis[idx[keep]], nrm[idx[keep]], seg[keep], w)
         R, t = dR @ R, dR @ t + dt
@@ -112,7 +139,7 @@ def _icp(seg: np.ndarray, tree_seg: cKDTree, model: ObjectModel, R, t, iteration
     d, _ = cKDTree(vis).query(seg)
     d_back, _ = tree_seg.query(vis)
     # score every point, capped: trimming would discard the small features that tell a flip apart
-    score = float(np.minimum(d, SCORE_CAP_M).mean() + 0.25 * np.median(np.minimum(d_back, SCORE_CAP_M)))
+    score = float(np.minimum(d, SCORE_CAP_M).mean() + 0.25 * median(np.minimum(d_back, SCORE_CAP_M)))
     if depth_m is not None:
         score += FREE_SPACE_PENALTY_M * free_space_violation(vis, depth_m, K)
     return R, t, score

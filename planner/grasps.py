@@ -167,14 +167,22 @@ def _cache_key(model: PartModel, tool: str, geometry: ToolGeometry) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+_LOADED: dict = {}
+"""Grasp lists read from the disk cache in this process, by file (the planner asks for a part's grasps
+for every candidate of every image)."""
+
+
 def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeometry()) -> list[Grasp]:
     """The grasps of ``model`` for ``tool`` ('suction' or 'jaw'), best first; cached on disk."""
     if tool not in ("suction", "jaw"):
         raise ValueError(f"unknown tool {tool!r}; available: suction, jaw")
     path = cache_dir("grasps") / f"{model.name}-{tool}-{_cache_key(model, tool, geometry)}.npz"
+    if path in _LOADED:
+        return list(_LOADED[path])
     if path.exists():
         with np.load(path) as z:
-            return [Grasp(tool, T, float(q), float(w)) for T, q, w in zip(z["T"], z["quality"], z["width"])]
+            _LOADED[path] = [Grasp(tool, T, float(q), float(w)) for T, q, w in zip(z["T"], z["quality"], z["width"])]
+        return list(_LOADED[path])
     with World(PhysicsSettings(gravity_m_s2=0.0)) as world:
         body = spawn_part(world, model, np.eye(4))
         if tool == "suction":
@@ -197,12 +205,12 @@ def jaw_approaches(T_world_tcp: np.ndarray, offsets_deg) -> list[np.ndarray]:
     if np.linalg.norm(z) < 0.2:
         return []
     z /= np.linalg.norm(z)
-    out = []
-    y_z = cross3(y, z)
-    for a in np.radians(offsets_deg):
-        za = np.cos(a) * z + np.sin(a) * y_z
-        out.append(make_T(np.column_stack([cross3(y, za), y, za]), T_world_tcp[:3, 3]))
-    return out
+    a = np.radians(np.asarray(offsets_deg, float))[:, None]
+    za = np.cos(a) * z + np.sin(a) * cross3(y, z)  # (k, 3) approach axes
+    out = np.zeros((len(za), 4, 4))
+    out[:, :3, 0], out[:, :3, 1], out[:, :3, 2] = cross3(y, za), y, za
+    out[:, :3, 3], out[:, 3, 3] = T_world_tcp[:3, 3], 1.0
+    return list(out)
 
 
 def turned_by_symmetry(grasps: list[Grasp], model: PartModel, R_world_part: np.ndarray, steps: int = 36) -> list[Grasp]:

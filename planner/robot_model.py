@@ -156,12 +156,13 @@ class RobotModel:
         for link, obj, T_cg in self._links:
             obj.setTransform(fcl_transform(T_link[link] @ T_cg))
         self.place_tool(T_tcp)
+        self.manager.update()
 
     def place_tool(self, T_world_tcp: np.ndarray) -> None:
-        """Move only the tool (and attached part) objects to a TCP pose, for fast grasp screening."""
+        """Move only the tool (and attached part) objects to a TCP pose, for fast grasp screening:
+        ``tool_manager`` is up to date after it, the whole arm's ``manager`` only after :meth:`place`."""
         for obj, T in self._tool_objs + self._attached:
             obj.setTransform(fcl_transform(T_world_tcp @ T))
-        self.manager.update()
         self.tool_manager.update()
 
 

@@ -12,9 +12,10 @@ def yaw_to_world_x(T_world_tcp: np.ndarray) -> np.ndarray:
     R = T_world_tcp[:3, :3]
     z = R[:, 2]
     x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    if np.linalg.norm(x) < 1e-6:
+    norm = np.sqrt(x @ x)  # what np.linalg.norm computes for a vector, without its checks
+    if norm < 1e-6:
         return T_world_tcp
-    x /= np.linalg.norm(x)
+    x /= norm
     a = np.arctan2(x @ R[:, 1], x @ R[:, 0])
     return T_world_tcp @ make_T(rot_z(a))
 

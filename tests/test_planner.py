@@ -342,3 +342,24 @@ def test_a_part_lying_on_the_target_is_found_and_its_grasps_are_ranked_after_fre
     carried = [c for _, c, _, _, _ in rows if c.ok]
     assert carried and all(c.carries for c in carried)
     assert max(c.score for c in carried) < 0 <= min(c.score for _, c, _, _, _ in free if c.ok)
+
+
+def test_jaw_approaches_turn_about_the_closing_axis_from_the_most_downward_one():
+    from scipy.spatial.transform import Rotation
+
+    from planner.grasps import jaw_approaches
+
+    R = Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix()
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [0.4, 0.1, 0.2]
+    tilts = (0.0, 15.0, -30.0)
+    out = jaw_approaches(T, tilts)
+    assert len(out) == 3
+    for Ta, a in zip(out, tilts):
+        assert np.allclose(Ta[:3, :3].T @ Ta[:3, :3], np.eye(3)) and np.linalg.det(Ta[:3, :3]) == pytest.approx(1.0)
+        assert np.array_equal(Ta[:3, 1], R[:, 1]) and np.array_equal(Ta[:3, 3], T[:3, 3]) and Ta[3, 3] == 1.0
+        assert np.degrees(np.arccos(np.clip(Ta[:3, 2] @ out[0][:3, 2], -1, 1))) == pytest.approx(abs(a), abs=1e-5)
+    down = np.array([0.0, 0.0, -1.0])  # the untilted approach is world down, less its part along y
+    assert np.allclose(out[0][:3, 2], (down - (down @ R[:, 1]) * R[:, 1]) / np.linalg.norm(down - (down @ R[:, 1]) * R[:, 1]))
+    vertical = np.eye(4)[[0, 2, 1, 3]]  # closing axis along world z: no approach from above
+    assert jaw_approaches(vertical, tilts) == []

@@ -43,3 +43,16 @@ def test_register_finds_an_unoccluded_part_without_a_start():
     T[:3, 3] = [0.0, 0.0, 0.55]
     Te, _ = register(observed_side(m, T), m, rng, params=RegistrationParams())
     assert np.degrees(pm.re(Te, T, m.discrete, m.axis)[0]) < 3.0
+
+
+def test_the_partial_sort_statistics_equal_numpys():
+    from perception.registration import median, quantile_linear
+
+    rng = np.random.default_rng(7)
+    for k in range(2000):
+        x = rng.exponential(size=int(rng.integers(1, 400))) * 10 ** rng.uniform(-4, 0)
+        if k % 5 == 0:
+            x = np.round(x, 3)  # ties
+        for q in (0.0, 0.1, 0.5, 0.9, 1.0, float(rng.uniform())):
+            assert quantile_linear(x, q) == np.quantile(x, q)
+        assert median(x) == np.median(x)
