@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 from cell.bin import BinSpec, container_boxes_world
 from cell.part_model import PartModel
 from cell.se3 import inv_T, make_T, transform_points
-from planner.robot_model import convex_geometry, fcl_transform
+from planner.robot_model import convex_geometry, set_pose
 
 VOXEL_M = 0.008
 """Edge of a cloud voxel."""
@@ -51,13 +51,13 @@ class EstimatedPart:
 def convex_object(vertices: np.ndarray, faces: np.ndarray, T_world: np.ndarray) -> fcl.CollisionObject:
     """An FCL convex object from a convex piece's vertices and triangles, placed at ``T_world``."""
     obj = fcl.CollisionObject(convex_geometry(vertices, faces))
-    obj.setTransform(fcl_transform(T_world))
+    set_pose(obj, T_world)
     return obj
 
 
 def _box_object(half: np.ndarray, centre: np.ndarray) -> fcl.CollisionObject:
     obj = fcl.CollisionObject(fcl.Box(*(2 * half)))
-    obj.setTransform(fcl_transform(make_T(t=centre)))
+    set_pose(obj, make_T(t=centre))
     return obj
 
 

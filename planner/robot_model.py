@@ -34,9 +34,11 @@ def _mesh_bvh(path: str) -> fcl.BVHModel:
     return bvh
 
 
-def fcl_transform(T: np.ndarray) -> fcl.Transform:
-    """An FCL transform from a 4x4 matrix (``fcl.Transform`` copies its arguments into new arrays)."""
-    return fcl.Transform(T[:3, :3], T[:3, 3])
+def set_pose(obj: fcl.CollisionObject, T: np.ndarray) -> None:
+    """Place an FCL object at a 4x4 pose: its rotation and translation set as they are (the same
+    values as through an ``fcl.Transform``, without building one)."""
+    obj.setRotation(T[:3, :3])
+    obj.setTranslation(T[:3, 3])
 
 
 def convex_geometry(vertices: np.ndarray, faces: np.ndarray) -> fcl.Convex:
@@ -71,7 +73,7 @@ def jaw_closing_object(g: ToolGeometry, opening_m: float, T_world_tcp: np.ndarra
     fx, _, fz = g.finger_size_m
     z = -g.T_flange_tcp_z_m("jaw") + g.jaw_extension_m + g.palm_size_m[2] + fz / 2
     obj = fcl.CollisionObject(fcl.Box(fx, max(min(opening_m, g.max_opening_m) - 0.002, 1e-4), fz))
-    obj.setTransform(fcl_transform(T_world_tcp @ make_T(t=[0, 0, z])))
+    set_pose(obj, T_world_tcp @ make_T(t=[0, 0, z]))
     return obj
 
 
@@ -154,7 +156,7 @@ class RobotModel:
         T_link = {link: T_from_pos_quat(s[0], s[1]) for link, s in zip(PLANNED_ARM_LINKS, states)}
         T_tcp = T_from_pos_quat(states[-1][4], states[-1][5])
         for link, obj, T_cg in self._links:
-            obj.setTransform(fcl_transform(T_link[link] @ T_cg))
+            set_pose(obj, T_link[link] @ T_cg)
         self.place_tool(T_tcp)
         self.manager.update()
 
@@ -162,7 +164,7 @@ class RobotModel:
         """Move only the tool (and attached part) objects to a TCP pose, for fast grasp screening:
         ``tool_manager`` is up to date after it, the whole arm's ``manager`` only after :meth:`place`."""
         for obj, T in self._tool_objs + self._attached:
-            obj.setTransform(fcl_transform(T_world_tcp @ T))
+            set_pose(obj, T_world_tcp @ T)
         self.tool_manager.update()
 
 
