@@ -61,3 +61,18 @@ def test_a_polygon_shrinks_by_its_offset_on_every_side_and_a_sliver_vanishes():
         out = _shrink_convex(poly, 0.5)
         assert sorted(map(tuple, np.round(out, 12))) == [(0.5, 0.5), (0.5, 3.5), (3.5, 0.5), (3.5, 3.5)]
     assert _shrink_convex(np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 0.8], [0.0, 0.8]]), 0.5) is None
+
+
+def test_polygons_shrunk_together_are_shrunk_each_as_alone():
+    from cell.occupancy import _shrink_convex_all
+
+    square = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]])
+    sliver = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 0.8], [0.0, 0.8]])
+    hexagon = 3.0 * np.column_stack([np.cos(np.arange(6) * np.pi / 3), np.sin(np.arange(6) * np.pi / 3)]) + 10
+    line = np.array([[0.0, 0.0], [1.0, 1.0]])
+    out = _shrink_convex_all([square, sliver, line, hexagon[::-1], square + 7], 0.5)
+    assert out[1] is None and out[2] is None
+    assert sorted(map(tuple, np.round(out[0], 12))) == [(0.5, 0.5), (0.5, 3.5), (3.5, 0.5), (3.5, 3.5)]
+    assert np.allclose(out[4], out[0] + 7)
+    apothem = np.linalg.norm(out[3] - 10, axis=1) * np.cos(np.pi / 6)  # a regular hexagon stays one
+    assert len(out[3]) == 6 and np.allclose(apothem, 3.0 * np.cos(np.pi / 6) - 0.5)

@@ -47,6 +47,11 @@ def test_suction_grasps_avoid_edges_and_holes():
         assert np.all(np.abs(g.T_part_tcp[:2, 3]) <= half - r_rim + 0.0015)
     # a tube: its end faces are rings narrower than the cup and the bore is a hole, its side is curved
     assert part_grasps(get_part("sleeve_short"), "suction") == []
+    again = part_grasps(m, "suction")  # from this process's memory of the disk cache: equal, and a new list
+    assert again is not grasps and [(g.quality, g.T_part_tcp.tolist()) for g in again] == \
+        [(g.quality, g.T_part_tcp.tolist()) for g in grasps]
+    again.clear()
+    assert len(part_grasps(m, "suction")) == len(grasps)
 
 
 def test_antipodal_grasps_on_a_box():
