@@ -53,11 +53,11 @@ def _shrink_convex_all(polys: list[np.ndarray], d: float) -> list[np.ndarray | N
     if not use:
         return out
     poly = np.concatenate([polys[i] for i in use])
-    nxt, prev, starts = _cyclic_neighbours([len(polys[i]) for i in use])
+    sizes = np.array([len(polys[i]) for i in use])
+    nxt, prev, starts = _cyclic_neighbours(sizes)
     area2 = np.add.reduceat(poly[:, 0] * poly[nxt, 1] - poly[nxt, 0] * poly[:, 1], starts)
     sign = np.where(area2 > 0, 1.0, -1.0)
     edges = poly[nxt] - poly
-    sizes = np.diff(np.r_[starts, len(poly)])
     normals = np.repeat(sign, sizes)[:, None] * np.column_stack([edges[:, 1], -edges[:, 0]]) \
         / np.maximum(np.linalg.norm(edges, axis=1), 1e-12)[:, None]
     # inward normal is -normals; each edge line moves by d inward: n . x = n . p - d
@@ -66,24 +66,23 @@ def _shrink_convex_all(polys: list[np.ndarray], d: float) -> list[np.ndarray | N
     A = np.stack([n[prev], n], axis=1)  # (K, 2, 2): the two offset lines meeting at each vertex
     ok = np.abs(np.linalg.det(A)) >= 1e-12
     piece = np.repeat(np.arange(len(use)), sizes)
-    enough = np.bincount(piece[ok], minlength=len(use)) >= 3
-    ok &= enough[piece]
-    if not ok.any():
+    corners_of = np.bincount(piece[ok], minlength=len(use))
+    kept = np.flatnonzero(corners_of >= 3)
+    ok &= (corners_of >= 3)[piece]
+    if not len(kept):
         return out
     corners = np.linalg.solve(A[ok], np.stack([c[prev], c], axis=1)[ok][..., None])[..., 0]
-    kept = np.flatnonzero(enough)
-    nxt2, _, starts2 = _cyclic_neighbours(np.bincount(piece[ok], minlength=len(use))[kept])
+    nxt2, _, starts2 = _cyclic_neighbours(corners_of[kept])
     area_out = np.add.reduceat(corners[:, 0] * corners[nxt2, 1] - corners[nxt2, 0] * corners[:, 1], starts2)
-    for j, k in enumerate(kept):
-        if np.sign(area_out[j]) == np.sign(area2[k]) and abs(area_out[j]) > 1e-9:
-            out[use[k]] = corners[starts2[j]:starts2[j + 1] if j + 1 < len(starts2) else len(corners)]
+    for k, a_out, inner in zip(kept, area_out, np.split(corners, starts2[1:])):
+        if np.sign(a_out) == np.sign(area2[k]) and abs(a_out) > 1e-9:
+            out[use[k]] = inner
     return out
 
 
-def _cyclic_neighbours(sizes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(next, previous, first) row indices of polygons of ``sizes`` vertices stacked in one array:
-    each vertex's successor and predecessor within its own polygon, and each polygon's first row."""
-    sizes = np.asarray(sizes, int)
+def _cyclic_neighbours(sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(next, previous, first) row indices of polygons of (P,) ``sizes`` vertices stacked in one
+    array: each vertex's successor and predecessor within its own polygon, each polygon's first row."""
     starts = np.r_[0, np.cumsum(sizes)[:-1]]
     base = np.repeat(starts, sizes)
     local = np.arange(len(base)) - base

@@ -33,11 +33,12 @@ def visible_fractions(seg: np.ndarray, parts, T_world_cam: np.ndarray, intrinsic
     ``parts`` holds (body_id, model, T_world_part) triples; ``seg`` is a clean segmentation.
     """
     T_cam_world = inv_T(T_world_cam)
-    pixels_of = np.bincount(seg.ravel() + 1)  # (body id + 1) -> visible pixels; background is -1
+    # (body id + 1) -> visible pixels (background is -1), long enough for every part asked about
+    pixels_of = np.bincount(seg.ravel() + 1, minlength=max((b for b, _, _ in parts), default=-1) + 2)
     out = []
     for body, model, T_world_part in parts:
         sil = silhouette_mask(model, T_cam_world @ T_world_part, intrinsics)
-        visib = int(pixels_of[body + 1]) if 0 <= body + 1 < len(pixels_of) else 0
+        visib = int(pixels_of[body + 1])
         total = max(int(np.count_nonzero(sil)), visib)
         out.append({"px_count_all": total, "px_count_visib": visib,
                     "visib_fract": float(visib / total) if total else 0.0})
