@@ -78,3 +78,11 @@ def degrade_masks(gt: tuple[GTInstance, ...], depth_m: np.ndarray, params: Detec
                 mask = mask | add
         segments.append(Segment(k, mask, leaked, merged))
     return segments
+
+
+def instance_segments(segments: list[Segment]) -> dict[int, Segment]:
+    """The segment holding each detected instance, by ground-truth index (a merged instance's is
+    the segment it was merged into; missed instances are absent)."""
+    out = {s.merged_with: s for s in segments if s.merged_with >= 0}
+    out.update({s.gt_index: s for s in segments})
+    return out

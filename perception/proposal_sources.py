@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from perception.camera import backproject_K
-from perception.mask_degrade import degrade_masks
+from perception.mask_degrade import degrade_masks, instance_segments
 from perception.object_model import ObjectModel
 from perception.proposals import DetectorParams, Frame, Proposal, get_source, register_source
 from perception.registration import refine_from, register
@@ -146,7 +146,10 @@ class PerturbParams:
 @register_source("perturbed")
 def perturbed(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams, rng: np.random.Generator,
               perturb: PerturbParams = PerturbParams()) -> list[Proposal]:
-    """Ground truth of every sufficiently visible instance plus a calibrated error."""
+    """Ground truth of every sufficiently visible instance plus a calibrated error, with the segment
+    the detector's segmenter would give that instance (None where it misses it). The segments come
+    from a generator spawned off ``rng``, so the poses are those drawn without them."""
+    segment_of = instance_segments(degrade_masks(frame.gt, frame.depth_m, params, rng.spawn(1)[0]))
     out = []
     for k, g in enumerate(frame.gt):
         if g.visib_fract < params.min_visib_fract:
@@ -157,5 +160,7 @@ def perturbed(frame: Frame, models: dict[int, ObjectModel], params: DetectorPara
         T = g.T_cam_part.copy()
         T[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
         T[:3, 3] += dt
-        out.append(Proposal(g.obj_id, T, float(rng.uniform(0.5, 1.0)), k))
+        seg = segment_of.get(k)
+        out.append(Proposal(g.obj_id, T, float(rng.uniform(0.5, 1.0)), k, None if seg is None else seg.mask,
+                            seg is not None and seg.leaked))
     return out[: params.max_candidates]

@@ -14,10 +14,14 @@ import torch
 
 from refiner.networks import NetConfig, RefinerNet
 
-FORMAT = "binpick-refiner-3"
+FORMAT = "binpick-refiner-4"
 """Version of the network's inputs and layout; 2: normal-weighted correspondences over 256 camera-facing
 model points; 3: observed normals from the bilateral-filtered depth, the Gauss-Newton feature on the
-model's normals. A checkpoint of another version was trained on other features and is refused."""
+model's normals; 4: crop points outside the candidate's segment down-weighted (``NetConfig.segments``).
+A format-3 checkpoint loads with ``segments=False`` (the same inputs it was trained on); one of any
+other version was trained on other features and is refused."""
+READABLE = {"binpick-refiner-3": {"segments": False}, FORMAT: {}}
+"""The formats this version loads, with the config entries their configs predate."""
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """The shipped weights: ``WEIGHTS_DIR / NAME.pt`` for every learned refiner."""
 
@@ -61,11 +65,11 @@ def load_checkpoint(path: Path) -> tuple[RefinerNet, dict]:
                               f"re-train it with 'binpick train'") from None
     if not isinstance(blob, dict) or not str(blob.get("format", "")).startswith("binpick-refiner-"):
         raise CheckpointError(f"checkpoint {path} is not a binpick refiner checkpoint (format {FORMAT})")
-    if blob["format"] != FORMAT:
+    if blob["format"] not in READABLE:
         raise CheckpointError(f"checkpoint {path} has format {blob['format']}, made for other input features than "
-                              f"this version's ({FORMAT}); re-train it with 'binpick train'")
+                              f"this version's ({', '.join(READABLE)}); re-train it with 'binpick train'")
     try:
-        cfg = NetConfig(**blob["config"])
+        cfg = NetConfig(**{**blob["config"], **READABLE[blob["format"]]})
     except TypeError as e:
         raise CheckpointError(f"checkpoint {path} has an incompatible config: {e}") from None
     if _digest(blob["state_dict"], blob["config"]) != blob["sha256"]:
@@ -76,7 +80,7 @@ def load_checkpoint(path: Path) -> tuple[RefinerNet, dict]:
     except RuntimeError as e:
         raise CheckpointError(f"checkpoint {path} does not match the {cfg.kind} network: {str(e).splitlines()[0]}") from None
     net.eval()
-    return net, {"config": blob["config"], "provenance": blob["provenance"], "sha256": blob["sha256"]}
+    return net, {"format": blob["format"], "config": dataclasses.asdict(cfg), "provenance": blob["provenance"], "sha256": blob["sha256"]}
 
 
 def shipped_weights(name: str) -> Path:

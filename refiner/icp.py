@@ -76,11 +76,13 @@ def icp_one(points_cam: np.ndarray, T0: np.ndarray, model_points: np.ndarray, mo
     return T0 @ np.linalg.inv(S), conf, rms
 
 
-def icp_refine(points_cam: np.ndarray, T0_cam: np.ndarray, models) -> tuple[np.ndarray, np.ndarray]:
-    """(refined poses (B, 4, 4), confidence (B,)) for candidates (B, 4, 4) of ``models`` (ObjectModels)."""
+def icp_refine(points_cam: np.ndarray, T0_cam: np.ndarray, models, keep=None) -> tuple[np.ndarray, np.ndarray]:
+    """(refined poses (B, 4, 4), confidence (B,)) for candidates (B, 4, 4) of ``models`` (ObjectModels);
+    ``keep[b]`` ((N,) bool or None): the points candidate b may use (its segment), all when None."""
     out, conf = [], []
-    for T0, m in zip(T0_cam, models):
-        T, c, _ = icp_one(points_cam, T0, m.points_m, m.normals)
+    for b, (T0, m) in enumerate(zip(T0_cam, models)):
+        mine = points_cam if keep is None or keep[b] is None else points_cam[keep[b]]
+        T, c, _ = icp_one(mine, T0, m.points_m, m.normals)
         out.append(T)
         conf.append(c)
     return np.array(out).reshape(-1, 4, 4), np.array(conf)

@@ -54,14 +54,19 @@ def _stats(pooled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 @torch.no_grad()
 def refine_scene(net, obs: SceneObservation, T0_cam: np.ndarray, models: list, passes: int = DEFAULT_PASSES,
-                 swap_residual_ratio: float = 1.0, seed: int = 0) -> RefineOutput:
-    """Refine candidates (B, 4, 4) of ``models`` (B) observed in ``obs``; deterministic per ``seed``."""
+                 swap_residual_ratio: float = 1.0, seed: int = 0, segments=None) -> RefineOutput:
+    """Refine candidates (B, 4, 4) of ``models`` (B) observed in ``obs``; deterministic per ``seed``.
+    ``segments`` (B list of (H, W) bool masks or None) reach the inputs only of a network trained
+    with them (``net.cfg.segments``)."""
+    if not getattr(getattr(net, "cfg", None), "segments", False):
+        segments = None
     sec = {"crop": 0.0, "features": 0.0, "network": 0.0}
     T0 = torch.as_tensor(np.asarray(T0_cam), dtype=torch.float32)
     T, first, conf = T0, None, None
     for k in range(passes + 1):
         t = time.perf_counter()
-        inputs, context = candidate_batch(obs, T.double().numpy(), models, seed=seed, with_context=k < passes)
+        inputs, context = candidate_batch(obs, T.double().numpy(), models, seed=seed, with_context=k < passes,
+                                          segments=segments)
         sec["crop"] += time.perf_counter() - t
         t = time.perf_counter()
         feats = net.features(inputs, context)

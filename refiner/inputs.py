@@ -27,6 +27,9 @@ LOSS_POINTS = 128
 """Model points over the whole surface for the training loss's ADD-S."""
 CONTEXT_FEATURES = 12
 """wall distances (4), height above floor, camera distance, local occupancy, zone one-hot (5)."""
+OUTSIDE_SEGMENT = 0.05
+"""A cropped point outside the candidate's segment keeps this share of its confidence: the segment
+says whose points they are, and a segmenter's boundary errors make it a strong hint, not a cut."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,10 +99,30 @@ def loss_points(m) -> np.ndarray:
     return m.points_m[even_subset(np.arange(len(m.points_m)), LOSS_POINTS)]
 
 
+def in_segment(obs: SceneObservation, mask: np.ndarray, index: np.ndarray | None = None) -> np.ndarray:
+    """(N,) bool: which cloud points (or the points ``index`` (...) of it) lie in the (H, W) image mask."""
+    if obs.pixels is None:
+        raise ValueError("segments need the image pixel of every cloud point (SceneObservation.pixels)")
+    px = obs.pixels if index is None else obs.pixels[index]
+    return mask[px[..., 0], px[..., 1]]
+
+
+def segment_weights(obs: SceneObservation, index: np.ndarray, segments) -> np.ndarray:
+    """(B, K) weights of the cropped points ``index`` (B, K): 1 inside candidate b's segment
+    (``segments[b]``, an (H, W) bool mask) or when it has none (None), OUTSIDE_SEGMENT elsewhere."""
+    w = np.ones(index.shape, np.float32)
+    for b, mask in enumerate(segments):
+        if mask is not None:
+            w[b] = np.where(in_segment(obs, mask, index[b]), 1.0, OUTSIDE_SEGMENT)
+    return w
+
+
 def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: int = CROP_POINTS, q: int = MODEL_POINTS,
-                    seed: int = 0, with_context: bool = True) -> tuple[CandidateInputs, torch.Tensor]:
+                    seed: int = 0, with_context: bool = True, segments=None) -> tuple[CandidateInputs, torch.Tensor]:
     """(CandidateInputs, context (B, CONTEXT_FEATURES)) for candidates (B, 4, 4) of ``models`` (B list);
-    ``with_context=False`` leaves the context zero (for a pass that needs only the correspondences)."""
+    ``with_context=False`` leaves the context zero (for a pass that needs only the correspondences).
+    ``segments`` (B list of (H, W) bool masks or None): the image segment each candidate was
+    proposed from; points outside it keep OUTSIDE_SEGMENT of their confidence."""
     gen = torch.Generator().manual_seed(seed)
     T = torch.as_tensor(T_cam_part, dtype=torch.float32)
     pts = torch.as_tensor(obs.points_cam, dtype=torch.float32)
@@ -111,6 +134,8 @@ def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: in
     nrm_cam = torch.as_tensor(obs.normals_cam, dtype=torch.float32)[idx]  # (B, K, 3)
     normals = torch.einsum("bji,bkj->bki", R, nrm_cam) * crops.valid[..., None]
     conf = torch.as_tensor(obs.confidence, dtype=torch.float32)[idx] * crops.valid
+    if segments is not None:
+        conf = conf * torch.from_numpy(segment_weights(obs, idx.numpy(), segments))
     rgb = torch.as_tensor(obs.rgb, dtype=torch.float32)[idx] / 255.0
     cam_local = -torch.einsum("bji,bj->bi", R, T[:, :3, 3])
     seen = [seen_model_points(m, c, q) for m, c in zip(models, cam_local.double().numpy())]

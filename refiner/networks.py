@@ -42,6 +42,9 @@ class NetConfig:
     """False: no scale regulariser in the loss (no-scale-reg ablation)."""
     context: bool = True
     """False: the bin-context vector is zeroed (no-context ablation)."""
+    segments: bool = True
+    """Crop points outside the candidate's image segment are down-weighted in its inputs
+    (:func:`refiner.inputs.segment_weights`); False for checkpoints trained without segments."""
     tau_min_m: float = 0.001
     tau_max_m: float = 0.02
 

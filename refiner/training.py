@@ -18,10 +18,12 @@ INPUT_FIELDS = ("points", "valid", "normals", "confidence", "rgb", "model_points
                 "camera_local")
 
 
-def make_samples(obs: SceneObservation, T0: np.ndarray, T_gt: np.ndarray, models, seed: int = 0) -> dict:
+def make_samples(obs: SceneObservation, T0: np.ndarray, T_gt: np.ndarray, models, seed: int = 0,
+                 segments=None) -> dict:
     """Tensors for B candidates of one scene: the candidate inputs, context, T0, the symmetric target and
-    the model points of the ADD-S loss (B, LOSS_POINTS, 3)."""
-    inputs, context = candidate_batch(obs, T0, models, seed=seed)
+    the model points of the ADD-S loss (B, LOSS_POINTS, 3); ``segments``: each candidate's (H, W)
+    image segment or None (see :func:`refiner.inputs.candidate_batch`)."""
+    inputs, context = candidate_batch(obs, T0, models, seed=seed, segments=segments)
     T0_t = torch.as_tensor(T0, dtype=torch.float32)
     syms = [torch.as_tensor(m.discrete if m.axis is None else m.symmetries, dtype=torch.float32) for m in models]
     T_gt_sym = closest_symmetric_gt(T0_t, torch.as_tensor(T_gt, dtype=torch.float32), syms)

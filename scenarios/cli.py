@@ -171,6 +171,7 @@ def cmd_train(args) -> int:
 def cmd_refine(args) -> int:
     from perception.object_model import load_bop_models
     from scenarios.bop_results import read_results, write_results
+    from scenarios.proposal_segments import read_segments
     from scenarios.refiner_jobs import dataset_refiner, refine_results
 
     dataset = Path(args.dataset)
@@ -181,7 +182,7 @@ def cmd_refine(args) -> int:
     src = dataset / "proposals" / f"{args.proposals}.csv"
     models = load_bop_models(dataset)
     estimates = read_results(src, models.keys())
-    refined, sidecar = refine_results(dataset, estimates, refine, models)
+    refined, sidecar = refine_results(dataset, estimates, refine, models, read_segments(src, estimates))
     out = dataset / "refined" / f"{name}-{args.proposals}.csv"
     write_results(out, refined)
     out.with_suffix(".json").write_text(json.dumps({"checkpoint": str(args.checkpoint), "sha256": meta["sha256"],

@@ -29,9 +29,10 @@ class LiveRefiner:
 
             self.fn, self.net, self.meta = dataset_refiner(name, checkpoint)
 
-    def refine(self, obs, T0_cam: np.ndarray, models: list, T_gt_cam: np.ndarray, scores: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, float]:
-        """(refined poses (B, 4, 4), confidence (B,), wall-clock seconds of the batch)."""
+    def refine(self, obs, T0_cam: np.ndarray, models: list, T_gt_cam: np.ndarray, scores: np.ndarray,
+               segments=None) -> tuple[np.ndarray, np.ndarray, float]:
+        """(refined poses (B, 4, 4), confidence (B,), wall-clock seconds of the batch); ``segments``: the
+        (H, W) bool mask each candidate was proposed from, or None."""
         t0 = time.perf_counter()
         if len(T0_cam) == 0:
             return T0_cam.reshape(0, 4, 4), np.zeros(0), 0.0
@@ -40,7 +41,7 @@ class LiveRefiner:
         elif self.name == "oracle":
             T, conf = T_gt_cam.copy(), np.ones(len(T0_cam))
         else:
-            T, conf, _ = self.fn(obs, T0_cam, models)
+            T, conf, _ = self.fn(obs, T0_cam, models, segments)
         return T, conf, time.perf_counter() - t0
 
 

@@ -173,7 +173,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 T0 = np.array([p.T_cam_part for p in props]).reshape(-1, 4, 4)
                 Tg = np.array([gts[p.gt_index].T_cam_part for p in props]).reshape(-1, 4, 4)
                 T_ref, conf, dt_refine = refiner.refine(sobs, T0, [objs[p.obj_id] for p in props], Tg,
-                                                        np.array([p.score for p in props]))
+                                                        np.array([p.score for p in props]), [p.mask for p in props])
                 sec["refine"] += dt_refine
                 t0 = time.perf_counter()
                 est = [EstimatedPart(i, get_part(objs[p.obj_id].name), T_world_cam @ T_ref[i]) for i, p in enumerate(props)]

@@ -61,18 +61,19 @@ OCCLUDED_VISIB = 0.6
 
 
 def training_candidates(frame: Frame, models: dict[int, ObjectModel], detector_rows: list, seed: int,
-                        params: DetectorParams = DetectorParams(), repeats: int = 6, near_repeats: int = 3
-                        ) -> tuple[np.ndarray, np.ndarray, list]:
-    """(T0 (B, 4, 4), T_gt (B, 4, 4), models (B)) for training.
+                        params: DetectorParams = DetectorParams(), repeats: int = 6, near_repeats: int = 3,
+                        detector_masks=None) -> tuple[np.ndarray, np.ndarray, list, list]:
+    """(T0 (B, 4, 4), T_gt (B, 4, 4), models (B), segments (B: (H, W) bool mask or None)) for training.
 
     Per visible instance: ``repeats`` candidates from the perturbed source and ``near_repeats`` at
     :data:`NEAR_SCALE` of its error, both doubled for instances near other parts (visible fraction
-    below :data:`OCCLUDED_VISIB`); plus the detector's refinement cases. Held-out categories never
-    appear."""
+    below :data:`OCCLUDED_VISIB`), each with a fresh degraded segment of its instance; plus the
+    detector's refinement cases with their segments (``detector_masks[i]`` for ``detector_rows[i]``,
+    or None). Held-out categories never appear."""
     from perception.proposal_sources import PerturbParams, perturbed
 
     rng = np.random.default_rng(scene_seed(seed, frame.scene_id * 1000 + frame.im_id))
-    T0, Tg, ms = [], [], []
+    T0, Tg, ms, segs = [], [], [], []
     params = dataclasses.replace(params, max_candidates=10_000)
     base = PerturbParams()
     near = PerturbParams(base.lateral_sigma_m * NEAR_SCALE, base.axial_sigma_m * NEAR_SCALE,
@@ -85,7 +86,8 @@ def training_candidates(frame: Frame, models: dict[int, ObjectModel], detector_r
                     T0.append(p.T_cam_part)
                     Tg.append(g.T_cam_part)
                     ms.append(models[g.obj_id])
-    for e in detector_rows:
+                    segs.append(p.mask)
+    for i, e in enumerate(detector_rows):
         cands = [g for g in frame.gt if g.obj_id == e.obj_id]
         if not cands:
             continue
@@ -97,6 +99,7 @@ def training_candidates(frame: Frame, models: dict[int, ObjectModel], detector_r
         T0.append(e.T_cam_part)
         Tg.append(g.T_cam_part)
         ms.append(m)
+        segs.append(None if detector_masks is None else detector_masks[i])
     keep = [i for i, m in enumerate(ms) if not m.held_out]
     return np.array([T0[i] for i in keep]).reshape(-1, 4, 4), np.array([Tg[i] for i in keep]).reshape(-1, 4, 4), \
-        [ms[i] for i in keep]
+        [ms[i] for i in keep], [segs[i] for i in keep]

@@ -11,6 +11,7 @@ from refiner.inference import DEFAULT_PASSES, applied_correction, refine_scene
 from refiner.training import concat_samples, make_samples
 from scenarios.bop_read import load_frames, scene_dirs
 from scenarios.bop_results import Estimate, read_results
+from scenarios.proposal_segments import read_segments
 from scenarios.refine_data import scene_observation, training_candidates
 
 
@@ -22,13 +23,17 @@ def build_training_set(datasets: list[Path], seed: int = 0, scenes: slice = slic
         models = load_bop_models(ds)
         det_csv = ds / "proposals" / "detector.csv"
         det = read_results(det_csv, models.keys()) if det_csv.exists() else []
+        det_masks = read_segments(det_csv, det) if det_csv.exists() else None
         dirs = scene_dirs(ds)[scenes]
         for d in dirs:
             for frame in load_frames(d):
-                rows = [e for e in det if e.scene_id == frame.scene_id and e.im_id == frame.im_id]
-                T0, Tg, ms = training_candidates(frame, models, rows, seed)
+                index = [i for i, e in enumerate(det) if e.scene_id == frame.scene_id and e.im_id == frame.im_id]
+                masks = None if det_masks is None else [det_masks[i] for i in index]
+                T0, Tg, ms, segs = training_candidates(frame, models, [det[i] for i in index], seed,
+                                                       detector_masks=masks)
                 if len(ms):
-                    parts.append(make_samples(scene_observation(d, frame), T0, Tg, ms, seed=frame.scene_id))
+                    parts.append(make_samples(scene_observation(d, frame), T0, Tg, ms, seed=frame.scene_id,
+                                              segments=segs))
             if progress is not None:
                 progress.update(1)
         prov["datasets"].append({"path": str(ds), "scenes": [d.name for d in dirs], "detector_csv": det_csv.exists()})
@@ -38,27 +43,31 @@ def build_training_set(datasets: list[Path], seed: int = 0, scenes: slice = slic
 
 
 def net_refiner(net, passes: int = DEFAULT_PASSES):
-    """A refine function (observation, T0 (B, 4, 4), models) -> (T, confidence, (B, 2) residual) of a network."""
-    def refine(obs, T0, ms):
-        out = refine_scene(net, obs, T0, ms, passes=passes)
+    """A refine function (observation, T0 (B, 4, 4), models, segments) -> (T, confidence, (B, 2)
+    residual) of a network; ``segments`` (B list of (H, W) bool masks or None, or None)."""
+    def refine(obs, T0, ms, segments=None):
+        out = refine_scene(net, obs, T0, ms, passes=passes, segments=segments)
         return out.T_cam_part, out.confidence, out.residual
     return refine
 
 
-def icp_refiner(obs, T0, ms):
-    """The ICP baseline as a refine function (residual = the applied correction)."""
+def icp_refiner(obs, T0, ms, segments=None):
+    """The ICP baseline as a refine function (residual = the applied correction); a candidate with a
+    segment registers only the points in it."""
     from refiner.icp import icp_refine
+    from refiner.inputs import in_segment
 
-    T, conf = icp_refine(obs.points_cam, T0, ms)
+    keep = None if segments is None else [None if m is None else in_segment(obs, m) for m in segments]
+    T, conf = icp_refine(obs.points_cam, T0, ms, keep)
     return T, conf, applied_correction(T0, T)
 
 
 def polished(refine):
     """``refine`` followed by the ICP baseline from its poses: ICP's poses and confidence, and the
     whole correction from the coarse poses as the residual."""
-    def refine_then_icp(obs, T0, ms):
-        T1, _, _ = refine(obs, T0, ms)
-        T, conf, _ = icp_refiner(obs, T1, ms)
+    def refine_then_icp(obs, T0, ms, segments=None):
+        T1, _, _ = refine(obs, T0, ms, segments)
+        T, conf, _ = icp_refiner(obs, T1, ms, segments)
         return T, conf, applied_correction(np.asarray(T0, float), T)
     return refine_then_icp
 
@@ -68,7 +77,7 @@ DATASET_REFINERS = ("none", "icp")
 ground truth is what the refiners are scored against)."""
 
 
-def none_refiner(obs, T0, ms):
+def none_refiner(obs, T0, ms, segments=None):
     """The coarse poses unchanged (confidence 1, zero residual)."""
     return np.array(T0, float), np.ones(len(T0)), np.zeros((len(T0), 2))
 
@@ -94,27 +103,30 @@ def dataset_refiner(name: str, checkpoint: Path | None = None, passes: int = DEF
     return net_refiner(net, passes), net, meta
 
 
-def refine_results(dataset: Path, estimates: list[Estimate], refine, models: dict | None = None
-                   ) -> tuple[list[Estimate], list[dict]]:
+def refine_results(dataset: Path, estimates: list[Estimate], refine, models: dict | None = None,
+                   segments=None) -> tuple[list[Estimate], list[dict]]:
     """Refine every estimate of a results list scene by scene (all candidates of an image as one batch)
-    with ``refine`` (see :func:`net_refiner`, :func:`icp_refiner`).
+    with ``refine`` (see :func:`net_refiner`, :func:`icp_refiner`); ``segments[i]`` is estimate i's
+    (H, W) segment mask or None (:func:`scenarios.proposal_segments.read_segments`).
 
     Returns the refined estimates (time = refinement seconds of the batch) and a sidecar row each
     (confidence, residual magnitude)."""
     models = load_bop_models(dataset) if models is None else models
     by_image: dict = {}
-    for e in estimates:
-        by_image.setdefault((e.scene_id, e.im_id), []).append(e)
+    for i, e in enumerate(estimates):
+        by_image.setdefault((e.scene_id, e.im_id), []).append(i)
     out, side = [], []
     for d in scene_dirs(dataset):
         for frame in load_frames(d):
-            rows = by_image.get((frame.scene_id, frame.im_id), [])
-            if not rows:
+            index = by_image.get((frame.scene_id, frame.im_id), [])
+            if not index:
                 continue
+            rows = [estimates[i] for i in index]
+            masks = None if segments is None else [segments[i] for i in index]
             T0 = np.array([e.T_cam_part for e in rows])
             t0 = time.perf_counter()
             obs = scene_observation(d, frame)
-            T, conf, mag = refine(obs, T0, [models[e.obj_id] for e in rows])
+            T, conf, mag = refine(obs, T0, [models[e.obj_id] for e in rows], masks)
             dt = time.perf_counter() - t0
             for e, Tr, c, m in zip(rows, T, conf, mag):
                 out.append(Estimate(e.scene_id, e.im_id, e.obj_id, float(c), Tr, dt, 0))

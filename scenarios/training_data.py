@@ -18,11 +18,12 @@ from cell.cache import cache_dir
 from cell.part_catalog import HELD_OUT
 from scenarios.spec import ScenarioError, load_scenario
 
-VERSION = 2
-"""Bump when the simulated dataset or its proposals change."""
-SAMPLES_VERSION = 4
+VERSION = 3
+"""Bump when the simulated dataset or its proposals change (3: the detector's segments beside its CSV)."""
+SAMPLES_VERSION = 5
 """Bump when the candidate sampling or the stored refiner inputs change (3: 256 camera-facing model
-points per candidate and the whole-surface points of the ADD-S loss; 4: smoothed observed normals)."""
+points per candidate and the whole-surface points of the ADD-S loss; 4: smoothed observed normals;
+5: crop points outside the candidate's segment down-weighted)."""
 DEFAULT_SCENARIO = "training"
 
 

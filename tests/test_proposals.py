@@ -216,3 +216,71 @@ def test_an_unchanged_frame_is_refined_from_memory(dataset):
         m = models[p.obj_id]
         assert pm.te(p.T_cam_part, q.T_cam_part, m.discrete, m.axis)[0] < 0.002
         assert np.degrees(pm.re(p.T_cam_part, q.T_cam_part, m.discrete, m.axis)[0]) < 3.0
+
+
+def test_perturbed_proposals_carry_their_instances_segment_and_the_same_poses(dataset, monkeypatch):
+    import perception.proposal_sources as ps
+    from perception.object_model import load_bop_models
+
+    frame = load_frames(scene_dirs(dataset)[0])[0]
+    models = load_bop_models(dataset)
+    props = get_source("perturbed")(frame, models, DetectorParams(), np.random.default_rng(9))
+    inst = instance_map(frame.gt, frame.depth_m.shape)
+    with_mask = [p for p in props if p.mask is not None]
+    assert len(with_mask) >= 0.8 * len(props) > 5
+    own = [np.mean(inst[p.mask] == p.gt_index) for p in with_mask]
+    assert np.median(own) > 0.9  # mostly the instance's own pixels; leaks and merges add others
+    monkeypatch.setattr(ps, "degrade_masks", lambda *a, **k: [])
+    bare = get_source("perturbed")(frame, models, DetectorParams(), np.random.default_rng(9))
+    assert all(p.mask is None for p in bare)
+    assert [(p.gt_index, p.score) for p in bare] == [(p.gt_index, p.score) for p in props]
+    assert all(np.array_equal(p.T_cam_part, q.T_cam_part) for p, q in zip(bare, props))
+
+
+def test_proposal_segments_are_written_beside_the_csv_and_must_belong_to_it(dataset):
+    from perception.object_model import load_bop_models
+    from scenarios.bop_results import read_results
+    from scenarios.proposal_segments import SegmentsError, read_segments, segments_path
+    from scenarios.seeds import scene_seed
+
+    csv_path, estimates = propose_dataset(dataset, "detector", seed=2)
+    models = load_bop_models(dataset)
+    rows = read_results(csv_path, models.keys())
+    masks = read_segments(csv_path, rows)
+    assert segments_path(csv_path).exists() and len(masks) == len(rows)
+    frame = load_frames(scene_dirs(dataset)[0])[0]
+    rng = np.random.default_rng(scene_seed(2, frame.scene_id * 1000 + frame.im_id))
+    props = get_source("detector")(frame, models, DetectorParams(), rng)
+    for k, p in enumerate(props):  # the first image's rows come first, in the source's order
+        assert np.array_equal(masks[k], p.mask)
+    text = csv_path.read_text().splitlines()
+    csv_path.write_text("\n".join(text[:-1]) + "\n")  # another version of the CSV
+    with pytest.raises(SegmentsError, match="detector.segments.npz.*another version"):
+        read_segments(csv_path, rows[:-1])
+    r = cli("refine", dataset, "--proposals", "detector", "--refiner", "none")
+    assert r.returncode == 2 and "detector.segments.npz" in r.stderr and "Traceback" not in r.stderr
+    segments_path(csv_path).unlink()
+    assert read_segments(csv_path, rows[:-1]) is None  # no sidecar: no segments, every point counts
+
+
+def test_icp_with_segments_registers_only_the_segments_points(dataset):
+    from perception.object_model import load_bop_models
+    from refiner.icp import icp_refine
+    from refiner.inputs import in_segment
+    from scenarios.refine_data import scene_observation
+    from scenarios.refiner_jobs import icp_refiner
+
+    d = scene_dirs(dataset)[0]
+    frame = load_frames(d)[0]
+    models = load_bop_models(dataset)
+    props = get_source("perturbed")(frame, models, DetectorParams(), np.random.default_rng(3))[:4]
+    obs = scene_observation(d, frame)
+    T0 = np.array([p.T_cam_part for p in props])
+    ms = [models[p.obj_id] for p in props]
+    masks = [p.mask for p in props]
+    T, conf, _ = icp_refiner(obs, T0, ms, masks)
+    for b, mask in enumerate(masks):
+        alone, c = icp_refine(obs.points_cam[in_segment(obs, mask)], T0[b:b + 1], ms[b:b + 1])
+        assert np.allclose(T[b], alone[0]) and np.isclose(conf[b], c[0])
+    T_all, _, _ = icp_refiner(obs, T0, ms)
+    assert not np.allclose(T, T_all)

@@ -79,3 +79,62 @@ def test_a_candidate_with_an_empty_crop_keeps_its_pose(kind):
     out = refine_scene(RefinerNet(NetConfig(kind=kind)).eval(), obs, T0, models)
     assert np.isfinite(out.T_cam_part).all() and np.isfinite(out.confidence).all()
     assert np.allclose(out.T_cam_part[0], T0[0], atol=1e-5)
+
+
+def _with_pixels(obs):
+    """``obs`` with every point on its own pixel of a (1, N) image, so any subset of points is a mask."""
+    import dataclasses
+
+    return dataclasses.replace(obs, pixels=np.column_stack([np.zeros(len(obs.points_cam), int),
+                                                             np.arange(len(obs.points_cam))]))
+
+
+def test_points_outside_a_candidates_segment_lose_their_confidence():
+    from refiner.inputs import OUTSIDE_SEGMENT, candidate_batch
+
+    obs, T0, T_gt, models = synthetic_scene(seed=4)
+    obs = _with_pixels(obs)
+    rng = np.random.default_rng(0)
+    masks = [rng.random((1, len(obs.points_cam))) < 0.5 for _ in models]
+    masks[1] = None  # a candidate without a segment keeps every point's confidence
+    plain, _ = candidate_batch(obs, T0, models)
+    cut, _ = candidate_batch(obs, T0, models, segments=masks)
+    assert torch.equal(plain.points, cut.points) and torch.equal(plain.valid, cut.valid)
+    for b, mask in enumerate(masks):
+        v = plain.valid[b]
+        if mask is None:
+            assert torch.equal(cut.confidence[b], plain.confidence[b])
+            continue
+        inside = torch.from_numpy(mask[0][_crop_index(obs, T0, models)[b].numpy()])
+        assert v.sum() > 20 and (inside & v).any() and (~inside & v).any()
+        assert torch.allclose(cut.confidence[b][inside & v], plain.confidence[b][inside & v])
+        assert torch.allclose(cut.confidence[b][~inside & v], OUTSIDE_SEGMENT * plain.confidence[b][~inside & v])
+
+
+def _crop_index(obs, T0, models):
+    """(B, K) cloud indices of ``candidate_batch``'s crops (the same seed, so the same points)."""
+    from refiner.inputs import CROP_POINTS
+    from refiner.crop import crop_points
+
+    half = torch.tensor(np.array([np.ptp(m.points_m, axis=0) / 2 for m in models]), dtype=torch.float32)
+    return crop_points(torch.as_tensor(obs.points_cam, dtype=torch.float32), torch.as_tensor(T0, dtype=torch.float32),
+                       half, CROP_POINTS, generator=torch.Generator().manual_seed(0), tree=obs.tree_cam).index
+
+
+def test_only_a_network_trained_with_segments_sees_them():
+    import dataclasses
+
+    obs, T0, T_gt, models = synthetic_scene(seed=5)
+    obs = _with_pixels(obs)
+    masks = [np.random.default_rng(b).random((1, len(obs.points_cam))) < 0.3 for b in range(len(models))]
+    torch.manual_seed(0)
+    net = RefinerNet(NetConfig()).eval()
+    old = RefinerNet(dataclasses.replace(NetConfig(), segments=False)).eval()
+    old.load_state_dict(net.state_dict())
+
+    def run(n, segments=None):  # no safeguard: compare what the networks predict
+        out = refine_scene(n, obs, T0, models, segments=segments, swap_residual_ratio=1e9)
+        return np.concatenate([out.T_cam_part.ravel(), out.confidence])
+
+    assert np.array_equal(run(old, masks), run(old)) and np.array_equal(run(net), run(old))
+    assert not np.allclose(run(net, masks), run(net))

@@ -137,3 +137,25 @@ def test_on_clean_crops_the_refiner_learns_rotation_too():
     te1 = (T[:, :3, 3] - test_set["T_gt"][:, :3, 3]).norm(dim=1).median()
     assert np.degrees(float(re0)) > 3.0 and float(te0) > 0.004
     assert re1 < 0.7 * re0 and te1 < 0.4 * te0
+
+
+def test_a_format_3_checkpoint_loads_without_segments(tmp_path):
+    """Weights trained before the segments (format 3) keep their inputs: ``segments`` is off."""
+    import dataclasses
+
+    from refiner.checkpoint import _digest
+
+    net = RefinerNet(NetConfig())
+    path = tmp_path / "w.pt"
+    save_checkpoint(path, net, {})
+    blob = torch.load(path, weights_only=True)
+    assert blob["format"] == "binpick-refiner-4" and blob["config"]["segments"] is True
+    old = {k: v for k, v in blob["config"].items() if k != "segments"}
+    blob.update(format="binpick-refiner-3", config=old, sha256=_digest(blob["state_dict"], old))
+    torch.save(blob, tmp_path / "v3.pt")
+    loaded, meta = load_checkpoint(tmp_path / "v3.pt")
+    assert loaded.cfg == dataclasses.replace(NetConfig(), segments=False) and meta["format"] == "binpick-refiner-3"
+    blob["format"] = "binpick-refiner-2"
+    torch.save(blob, tmp_path / "v2.pt")
+    with pytest.raises(CheckpointError, match="binpick-refiner-2.*re-train"):
+        load_checkpoint(tmp_path / "v2.pt")
