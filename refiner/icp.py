@@ -6,8 +6,8 @@ robust kernel and a trust-region solver without hand-written Gauss-Newton. (Open
 usual choice but is not among the project's dependencies.) Tuned for parts of 2-8 cm: Huber scale
 2 mm, correspondences within 10 mm, 8 re-association rounds.
 
-Each candidate's observed points are cropped in an oriented box around T0 and expressed in the
-candidate frame, as for the learned refiners; ICP finds the model-frame motion S that maps them
+Each candidate's observed points (those of its image segment, when it has one) are cropped in an
+oriented box around T0 and expressed in the candidate frame, as for the learned refiners; ICP finds the model-frame motion S that maps them
 onto the model surface, and the refined pose is T0 S^-1.
 """
 from __future__ import annotations
