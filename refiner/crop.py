@@ -7,6 +7,7 @@ A KD-tree of the cloud (scipy's cKDTree, built once per observation) finds each 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import torch
@@ -37,26 +38,40 @@ def crop_points(points_cam: torch.Tensor, T_cam_part: torch.Tensor, half_extent_
 
     points_cam (N, 3); T_cam_part (B, 4, 4); half_extent_m (B, 3), the model's half extents; ``tree``
     a KD-tree of ``points_cam`` (built here when not given; pass it to crop one cloud many times).
-    Only the points in the ball around each box are transformed, so the cost follows the crops'
-    size, not B x N (a flat vectorised version over all candidates measured no faster).
+    Only the points in the ball around each box are transformed, all balls in one product, so the
+    cost follows the crops' size, not B x N. A candidate with more than ``k`` points in its box
+    keeps a random ``k`` of them (one ``randperm`` per such candidate, in candidate order).
     """
     B = T_cam_part.shape[0]
     box = half_extent_m + margin_m
-    if tree is None:
-        tree = cKDTree(points_cam.double().numpy())
-    near = tree.query_ball_point(T_cam_part[:, :3, 3].double().numpy(), box.norm(dim=1).double().numpy() + 1e-9,
-                                 return_sorted=True) if B else []
     index = torch.zeros(B, k, dtype=torch.long)
     valid = torch.zeros(B, k, dtype=torch.bool)
     pts = torch.zeros(B, k, 3, dtype=points_cam.dtype)
-    for b, cand in enumerate(near):
-        cand = torch.from_numpy(np.asarray(cand, dtype=np.int64))
-        local = to_local(points_cam[cand], T_cam_part[b:b + 1])[0]
-        inside = (local.abs() <= box[b]).all(dim=-1)
-        sel, loc = cand[inside], local[inside]
-        if len(sel) > k:
-            keep = torch.randperm(len(sel), generator=generator)[:k]
-            sel, loc = sel[keep], loc[keep]
-        n = len(sel)
-        index[b, :n], valid[b, :n], pts[b, :n] = sel, True, loc
+    if B == 0:
+        return Crops(index, valid, pts)
+    if tree is None:
+        tree = cKDTree(points_cam.double().numpy())
+    near = tree.query_ball_point(T_cam_part[:, :3, 3].double().numpy(),
+                                 box.norm(dim=1).double().numpy() + 1e-9, return_sorted=True)
+    sizes = np.fromiter((len(c) for c in near), np.int64, B)
+    flat = torch.from_numpy(np.fromiter(itertools.chain.from_iterable(near), np.int64, int(sizes.sum())))
+    owner = torch.from_numpy(np.repeat(np.arange(B), sizes))
+    R = T_cam_part[:, :3, :3].contiguous().index_select(0, owner)
+    t = T_cam_part[:, :3, 3].contiguous().index_select(0, owner)
+    local = torch.einsum("mi,mij->mj", points_cam.index_select(0, flat) - t, R)  # R^T (p - t), row-wise
+    inside = (local.abs() <= box.index_select(0, owner)).all(dim=-1)
+    flat, owner, local = flat[inside], owner[inside], local[inside]
+    counts = torch.bincount(owner, minlength=B).tolist()
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rows, cols, src = [], [], []
+    for b, (n, s) in enumerate(zip(counts, starts)):
+        if n > k:
+            src.append(s + torch.randperm(n, generator=generator)[:k])
+            n = k
+        else:
+            src.append(torch.arange(s, s + n))
+        rows.append(torch.full((n,), b, dtype=torch.long))
+        cols.append(torch.arange(n))
+    rows, cols, src = torch.cat(rows), torch.cat(cols), torch.cat(src)
+    index[rows, cols], valid[rows, cols], pts[rows, cols] = flat[src], True, local[src]
     return Crops(index, valid, pts)

@@ -29,6 +29,13 @@ def test_crop_matches_naive_loop():
         assert len(got) == min(64, len(inside))
         for i, p in zip(got, crops.points_local[b][crops.valid[b]].numpy()):
             assert np.allclose(p, R.T @ (pts[i].numpy() - t))
+    # room for every point: the crop is exactly the box's points, in cloud order
+    whole = crop_points(pts, T, half, k=3000, margin_m=0.005, generator=gen)
+    for b in range(5):
+        R, t = T[b, :3, :3].numpy(), T[b, :3, 3].numpy()
+        inside = [i for i, p in enumerate(pts.numpy()) if np.all(np.abs(R.T @ (p - t)) <= 0.035)]
+        assert whole.index[b][whole.valid[b]].tolist() == inside
+        assert whole.valid[b].sum() == len(inside) and not whole.valid[b, len(inside):].any()
 
 
 def test_to_local_inverts_pose():
