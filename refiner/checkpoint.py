@@ -14,13 +14,15 @@ import torch
 
 from refiner.networks import NetConfig, RefinerNet
 
-FORMAT = "binpick-refiner-4"
+FORMAT = "binpick-refiner-5"
 """Version of the network's inputs and layout; 2: normal-weighted correspondences over 256 camera-facing
 model points; 3: observed normals from the bilateral-filtered depth, the Gauss-Newton feature on the
-model's normals; 4: crop points outside the candidate's segment down-weighted (``NetConfig.segments``).
-A format-3 checkpoint loads with ``segments=False`` (the same inputs it was trained on); one of any
-other version was trained on other features and is refused."""
-READABLE = {"binpick-refiner-3": {"segments": False}, FORMAT: {}}
+model's normals; 4: crop points outside the candidate's segment down-weighted (``NetConfig.segments``);
+5: the same inputs, and the optional per-point WaveletKAN embedding (``NetConfig.point_width``).
+A format-3 checkpoint loads with ``segments=False`` (the same inputs it was trained on) and formats
+3 and 4 without the embedding; one of any other version was trained on other features and is refused."""
+READABLE = {"binpick-refiner-3": {"segments": False, "point_width": 0}, "binpick-refiner-4": {"point_width": 0},
+            FORMAT: {}}
 """The formats this version loads, with the config entries their configs predate."""
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """The shipped weights: ``WEIGHTS_DIR / NAME.pt`` for every learned refiner."""

@@ -141,6 +141,16 @@ def point_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False) 
     return f * c.valid[..., None], corr
 
 
+def pooling_weights(c: CandidateInputs, corr: Correspondences, tau_m: torch.Tensor,
+                    confidence_weighted: bool = True) -> torch.Tensor:
+    """(B, K) weight of each cropped point in the pooled statistics: 0 where not valid; with
+    ``confidence_weighted``, its sensor confidence x geometric x normal agreement (else 1)."""
+    w = c.valid.to(c.points.dtype)
+    if confidence_weighted:
+        w = w * c.confidence * inlier_weight(corr.nearest_m, tau_m) * normal_agreement(c.normals, corr)
+    return w
+
+
 def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
                     confidence_weighted: bool = True, point_f: tuple | None = None) -> torch.Tensor:
     """(B, POOLED_FEATURES): weighted means and deviations, trimmed and high-percentile residuals,
@@ -148,9 +158,7 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
 
     ``point_f``: :func:`point_features` of ``c`` when already computed."""
     f, corr = point_features(c, tau_m, hard) if point_f is None else point_f
-    w = c.valid.to(f.dtype)
-    if confidence_weighted:
-        w = w * c.confidence * inlier_weight(corr.nearest_m, tau_m) * normal_agreement(c.normals, corr)
+    w = pooling_weights(c, corr, tau_m, confidence_weighted)
     mean = _wmean(f, w)
     std = _wmean((f - mean[:, None]).pow(2), w).clamp_min(1e-12).sqrt()
     res = f[..., -1]  # |residual| / radius

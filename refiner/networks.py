@@ -5,7 +5,9 @@ temperature for the soft correspondences) -> trunk -> bounded, gated residual xi
 confidence. All kinds share the features, the gate and the head; only the trunk differs.
 
     h      = [context, correspondence statistics]     (what the gate sees)
-    z_L    = trunk(norm([pooled, context]))           (WaveletKAN layers, or an MLP; the transformer
+    e      = [wmean_i phi(f_i), max_i phi(f_i)]       (waveletkan-points only: phi two WaveletKAN
+                                                       layers applied to every point's features)
+    z_L    = trunk(norm([pooled, e, context]))        (WaveletKAN layers, or an MLP; the transformer
                                                        also attends over the per-point features)
     g      = sigmoid(W_c h + b_c)
     xi     = xi_max * tanh(W_r z_L + b_r) * g      (translation rows scaled by radius / xi_max)
@@ -18,7 +20,8 @@ import dataclasses
 import torch
 from torch import nn
 
-from refiner.features import POINT_FEATURES, POOLED_FEATURES, CandidateInputs, point_features, pooled_features
+from refiner.features import (POINT_FEATURES, POOLED_FEATURES, CandidateInputs, point_features, pooled_features,
+                               pooling_weights)
 from refiner.inputs import CONTEXT_FEATURES
 from refiner.se3_update import XI_MAX, bounded_residual
 from refiner.wavelet_kan import ResidualNorm, WaveletKANLayer
@@ -42,6 +45,10 @@ class NetConfig:
     """False: no scale regulariser in the loss (no-scale-reg ablation)."""
     context: bool = True
     """False: the bin-context vector is zeroed (no-context ablation)."""
+    point_width: int = 0
+    """WaveletKAN only: width of a per-point WaveletKAN embedding of the point features (shared by
+    all points), pooled with the statistics' weights (mean) and over valid points (max) into the
+    trunk's input; 0: the trunk sees the fixed pooled statistics only."""
     segments: bool = True
     """Crop points outside the candidate's image segment are down-weighted in its inputs
     (:func:`refiner.inputs.segment_weights`); False for checkpoints trained without segments."""
@@ -83,6 +90,13 @@ class RefinerNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         n_in = POOLED_FEATURES + CONTEXT_FEATURES
+        self.point_kan = None
+        if cfg.kind == "waveletkan" and cfg.point_width:
+            p = cfg.point_width
+            self.point_kan = nn.Sequential(
+                ResidualNorm(WaveletKANLayer(POINT_FEATURES, p, cfg.atoms, wavelet=cfg.wavelet), p),
+                ResidualNorm(WaveletKANLayer(p, p, cfg.atoms, wavelet=cfg.wavelet), p))
+            n_in += 2 * p
         self.norm_in = nn.BatchNorm1d(n_in, affine=False)  # fixed standardisation at inference; keeps magnitudes
         w = cfg.width
         if cfg.kind == "waveletkan":
@@ -117,12 +131,23 @@ class RefinerNet(nn.Module):
         f, corr = point_features(inputs, self.tau_m, hard)
         pooled = pooled_features(inputs, self.tau_m, hard=hard, confidence_weighted=c.soft_corr, point_f=(f, corr))
         return {"points": f, "valid": inputs.valid, "pooled": pooled, "radius_m": inputs.radius_m,
+                "weights": pooling_weights(inputs, corr, self.tau_m, c.soft_corr) if self.point_kan is not None else None,
                 "context": context if c.context else torch.zeros_like(context)}
+
+    def pooled_embedding(self, feats: dict) -> torch.Tensor:
+        """(B, 2 * point_width): the per-point WaveletKAN embedding, weighted mean and max over valid points."""
+        f, valid, w = feats["points"], feats["valid"], feats["weights"]
+        B, K, _ = f.shape
+        h = self.point_kan(f.reshape(B * K, -1)).reshape(B, K, -1)
+        mean = (h * w[..., None]).sum(1) / w.sum(1, keepdim=True).clamp_min(1e-6)
+        peak = h.masked_fill(~valid[..., None], -1e4).max(1).values
+        return torch.cat([mean, torch.where(valid.any(1, keepdim=True), peak, torch.zeros_like(peak))], dim=1)
 
     def head(self, feats: dict) -> tuple[torch.Tensor, torch.Tensor]:
         """(xi (B, 6), confidence (B,)) from :meth:`features`."""
         pooled, ctx = feats["pooled"], feats["context"]
-        x = self.norm_in(torch.cat([pooled, ctx], dim=1))
+        extra = [self.pooled_embedding(feats)] if self.point_kan is not None else []
+        x = self.norm_in(torch.cat([pooled, *extra, ctx], dim=1))
         z = self.trunk(x, feats["points"], feats["valid"]) if self.cfg.kind == "transformer" else self.trunk(x)
         corr_stats = pooled[:, -30:-18]  # trimmed residuals, percentiles, support, confidence, coverage
         g_logits = self.gate(torch.cat([ctx, corr_stats], dim=1)) if self.cfg.gate else torch.full_like(z[:, :6], 30.0)

@@ -1,8 +1,10 @@
 """Learned refiners by name: the network configuration each name stands for.
 
-``waveletkan`` is the paper's model; the six ``waveletkan-*`` names are the ablations of its
-Fig. 5(a); ``mlp`` is an MLP trunk on the same features and ``transformer`` attends over
-the per-point features (both with the same gate and bounded head). ``NAME+icp`` is learned
+``waveletkan`` is the paper's model; the six ``waveletkan-no-*`` / ``-compact`` names are the
+ablations of its Fig. 5(a); ``waveletkan-points`` extends it with a per-point WaveletKAN embedding
+pooled into the trunk's input (:attr:`refiner.networks.NetConfig.point_width`); ``mlp`` is an MLP
+trunk on the same features and ``transformer`` attends over the per-point features (both with the
+same gate and bounded head). ``NAME+icp`` is learned
 refiner NAME followed by the ICP baseline from its refined poses (see :data:`POLISHED`).
 """
 from __future__ import annotations
@@ -19,6 +21,7 @@ LEARNED: dict[str, NetConfig] = {
     "waveletkan-no-scale-reg": NetConfig(scale_reg=False),
     "waveletkan-no-context": NetConfig(context=False),
     "waveletkan-compact": NetConfig(width=24),
+    "waveletkan-points": NetConfig(point_width=48),
     "mlp": NetConfig(kind="mlp"),
     "transformer": NetConfig(kind="transformer"),
 }

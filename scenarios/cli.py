@@ -265,8 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_errors)
 
     p = sub.add_parser("train", help="train a learned refiner on simulated scenes; writes a checkpoint")
-    p.add_argument("--refiner", default="waveletkan", help="waveletkan, waveletkan-no-*, waveletkan-compact, mlp "
-                                                            "or transformer")
+    p.add_argument("--refiner", default="waveletkan", help="waveletkan, waveletkan-no-*, waveletkan-compact, "
+                                                            "waveletkan-points, mlp or transformer")
     p.add_argument("--scenes", type=int, default=150, help="simulated training scenes (cached; default 150)")
     p.add_argument("--scenario", default="training", help="the training scenario (seen parts only)")
     p.add_argument("--data", default=None, help="instead of --scenes: comma-separated BOP dataset folders")

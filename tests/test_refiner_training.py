@@ -1,3 +1,4 @@
+import dataclasses
 import numpy as np
 import pytest
 import torch
@@ -149,8 +150,8 @@ def test_a_format_3_checkpoint_loads_without_segments(tmp_path):
     path = tmp_path / "w.pt"
     save_checkpoint(path, net, {})
     blob = torch.load(path, weights_only=True)
-    assert blob["format"] == "binpick-refiner-4" and blob["config"]["segments"] is True
-    old = {k: v for k, v in blob["config"].items() if k != "segments"}
+    assert blob["format"] == "binpick-refiner-5" and blob["config"]["segments"] is True
+    old = {k: v for k, v in blob["config"].items() if k not in ("segments", "point_width")}
     blob.update(format="binpick-refiner-3", config=old, sha256=_digest(blob["state_dict"], old))
     torch.save(blob, tmp_path / "v3.pt")
     loaded, meta = load_checkpoint(tmp_path / "v3.pt")
@@ -159,3 +160,43 @@ def test_a_format_3_checkpoint_loads_without_segments(tmp_path):
     torch.save(blob, tmp_path / "v2.pt")
     with pytest.raises(CheckpointError, match="binpick-refiner-2.*re-train"):
         load_checkpoint(tmp_path / "v2.pt")
+
+
+def test_the_point_embedding_pools_points_in_any_order_and_learns():
+    """``point_width``: a per-point WaveletKAN whose pooled output enters the trunk; the same crop in
+    another point order gives the same output, and a training step reaches the embedding's weights."""
+    obs, T0, T_gt, models = synthetic_scene()
+    data = make_samples(obs, T0, T_gt, models)
+    torch.manual_seed(0)
+    net = RefinerNet(NetConfig(point_width=8))
+    torch.nn.init.normal_(net.residual.weight, std=0.1)
+    net.eval()
+    from refiner.training import _inputs
+
+    inputs = _inputs(data, slice(None))
+    perm = torch.randperm(inputs.points.shape[1])
+    fields = ("points", "valid", "normals", "confidence", "rgb")
+    shuffled = dataclasses.replace(inputs, **{f: getattr(inputs, f)[:, perm] for f in fields})
+    with torch.no_grad():
+        xi, conf = net(inputs, data["context"])
+        xi_p, conf_p = net(shuffled, data["context"])
+    assert torch.allclose(xi, xi_p, atol=1e-5) and torch.allclose(conf, conf_p, atol=1e-5)
+    assert xi.abs().max() > 1e-4  # not a vacuous equality
+    net.train()
+    xi, conf = net(inputs, data["context"])
+    (xi.pow(2).sum() + conf.sum()).backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.point_kan.parameters())
+    assert RefinerNet(NetConfig()).point_kan is None
+
+
+def test_a_format_4_checkpoint_loads_without_the_point_embedding(tmp_path):
+    from refiner.checkpoint import _digest
+
+    net = RefinerNet(NetConfig())
+    save_checkpoint(tmp_path / "w.pt", net, {})
+    blob = torch.load(tmp_path / "w.pt", weights_only=True)
+    old = {k: v for k, v in blob["config"].items() if k != "point_width"}
+    blob.update(format="binpick-refiner-4", config=old, sha256=_digest(blob["state_dict"], old))
+    torch.save(blob, tmp_path / "v4.pt")
+    loaded, meta = load_checkpoint(tmp_path / "v4.pt")
+    assert loaded.cfg == NetConfig() and loaded.point_kan is None and meta["format"] == "binpick-refiner-4"
