@@ -21,7 +21,7 @@ LEARNED: dict[str, NetConfig] = {
     "waveletkan-no-scale-reg": NetConfig(scale_reg=False),
     "waveletkan-no-context": NetConfig(context=False),
     "waveletkan-compact": NetConfig(width=24),
-    "waveletkan-points": NetConfig(point_width=48),
+    "waveletkan-points": NetConfig(point_width=80),
     "mlp": NetConfig(kind="mlp"),
     "transformer": NetConfig(kind="transformer"),
 }
