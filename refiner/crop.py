@@ -26,12 +26,6 @@ class Crops:
     """(B, K, 3) metres, candidate frame; zero where not valid."""
 
 
-def to_local(points_cam: torch.Tensor, T_cam_part: torch.Tensor) -> torch.Tensor:
-    """(B, N, 3) points expressed in each candidate frame: R^T (p - t)."""
-    R, t = T_cam_part[:, :3, :3], T_cam_part[:, :3, 3]
-    return (points_cam[None] - t[:, None]) @ R  # row vectors: (p - t) R = (R^T (p - t))^T
-
-
 def crop_points(points_cam: torch.Tensor, T_cam_part: torch.Tensor, half_extent_m: torch.Tensor, k: int,
                 margin_m: float = 0.01, generator: torch.Generator | None = None, tree: cKDTree | None = None) -> Crops:
     """Up to ``k`` random observed points per candidate inside its box |p_local| <= half_extent + margin.

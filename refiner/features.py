@@ -152,13 +152,14 @@ def pooling_weights(c: CandidateInputs, corr: Correspondences, tau_m: torch.Tens
 
 
 def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
-                    confidence_weighted: bool = True, point_f: tuple | None = None) -> torch.Tensor:
+                    confidence_weighted: bool = True, point_f: tuple | None = None,
+                    weights: torch.Tensor | None = None) -> torch.Tensor:
     """(B, POOLED_FEATURES): weighted means and deviations, trimmed and high-percentile residuals,
     support, model-side coverage, and the point-to-plane normal equations of the correspondences.
 
-    ``point_f``: :func:`point_features` of ``c`` when already computed."""
+    ``point_f`` / ``weights``: :func:`point_features` and :func:`pooling_weights` of ``c`` when already computed."""
     f, corr = point_features(c, tau_m, hard) if point_f is None else point_f
-    w = pooling_weights(c, corr, tau_m, confidence_weighted)
+    w = pooling_weights(c, corr, tau_m, confidence_weighted) if weights is None else weights
     mean = _wmean(f, w)
     std = _wmean((f - mean[:, None]).pow(2), w).clamp_min(1e-12).sqrt()
     res = f[..., -1]  # |residual| / radius

@@ -129,9 +129,9 @@ class RefinerNet(nn.Module):
         c = self.cfg
         hard = not c.soft_corr
         f, corr = point_features(inputs, self.tau_m, hard)
-        pooled = pooled_features(inputs, self.tau_m, hard=hard, confidence_weighted=c.soft_corr, point_f=(f, corr))
-        return {"points": f, "valid": inputs.valid, "pooled": pooled, "radius_m": inputs.radius_m,
-                "weights": pooling_weights(inputs, corr, self.tau_m, c.soft_corr) if self.point_kan is not None else None,
+        w = pooling_weights(inputs, corr, self.tau_m, c.soft_corr)
+        pooled = pooled_features(inputs, self.tau_m, hard=hard, point_f=(f, corr), weights=w)
+        return {"points": f, "valid": inputs.valid, "pooled": pooled, "radius_m": inputs.radius_m, "weights": w,
                 "context": context if c.context else torch.zeros_like(context)}
 
     def pooled_embedding(self, feats: dict) -> torch.Tensor:

@@ -1,7 +1,7 @@
 import numpy as np
 import torch
 
-from refiner.crop import crop_points, to_local
+from refiner.crop import crop_points
 from refiner.features import (POINT_FEATURES, POOLED_FEATURES, CandidateInputs, normal_agreement, point_features,
                                pooled_features, soft_correspondences)
 
@@ -36,15 +36,6 @@ def test_crop_matches_naive_loop():
         inside = [i for i, p in enumerate(pts.numpy()) if np.all(np.abs(R.T @ (p - t)) <= 0.035)]
         assert whole.index[b][whole.valid[b]].tolist() == inside
         assert whole.valid[b].sum() == len(inside) and not whole.valid[b, len(inside):].any()
-
-
-def test_to_local_inverts_pose():
-    gen = torch.Generator().manual_seed(1)
-    T = poses(3, gen)
-    q = torch.rand(10, 3, dtype=torch.float64)
-    p_cam = torch.einsum("bij,nj->bni", T[:, :3, :3], q) + T[:, None, :3, 3]
-    for b in range(3):
-        assert torch.allclose(to_local(p_cam[b], T[b:b + 1])[0], q)
 
 
 def test_soft_correspondences_normalised_and_sharpen_with_small_tau():
