@@ -119,7 +119,8 @@ def inlier_weight(d_m: torch.Tensor, tau_m: torch.Tensor) -> torch.Tensor:
     return torch.exp(-(d_m / tau_m).pow(2))
 
 
-def _wmean(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+def weighted_mean(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """(B, C) mean of x (B, K, C) over its K points, weighted by w (B, K); 0 where the weights sum to 0."""
     return (x * w[..., None]).sum(1) / w.sum(1, keepdim=True).clamp_min(1e-6)
 
 
@@ -134,7 +135,7 @@ def point_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False) 
     r = c.radius_m[:, None, None]
     corr = soft_correspondences(c.points, c.model_points, tau_m, hard, seen=facing_camera(c), q_normals=c.model_normals)
     resid = corr.target - c.points
-    colour_med = _wmean(c.rgb, c.valid.to(c.rgb.dtype))
+    colour_med = weighted_mean(c.rgb, c.valid.to(c.rgb.dtype))
     colour_res = (c.rgb - colour_med[:, None]).norm(dim=-1, keepdim=True)
     f = torch.cat([c.points / r, c.normals, c.confidence[..., None], colour_res, corr.nearest_m[..., None] / r,
                    resid / r, resid.norm(dim=-1, keepdim=True) / r], dim=-1)
@@ -160,8 +161,8 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     ``point_f`` / ``weights``: :func:`point_features` and :func:`pooling_weights` of ``c`` when already computed."""
     f, corr = point_features(c, tau_m, hard) if point_f is None else point_f
     w = pooling_weights(c, corr, tau_m, confidence_weighted) if weights is None else weights
-    mean = _wmean(f, w)
-    std = _wmean((f - mean[:, None]).pow(2), w).clamp_min(1e-12).sqrt()
+    mean = weighted_mean(f, w)
+    std = weighted_mean((f - mean[:, None]).pow(2), w).clamp_min(1e-12).sqrt()
     res = f[..., -1]  # |residual| / radius
     big = torch.full_like(res, float("nan"))
     res_valid = torch.where(c.valid, res, big)
@@ -170,9 +171,9 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     near = torch.where(c.valid, f[..., 8], big)
     near90 = torch.nanquantile(near, 0.9, dim=1).nan_to_num(0.0)
     trim_w = w * (res <= q80).to(f.dtype)
-    trimmed = _wmean(f[..., 9:13], trim_w)
+    trimmed = weighted_mean(f[..., 9:13], trim_w)
     support = c.valid.to(f.dtype).mean(1, keepdim=True)
-    mean_conf = _wmean(c.confidence[..., None], c.valid.to(f.dtype))
+    mean_conf = weighted_mean(c.confidence[..., None], c.valid.to(f.dtype))
     # model side: the share of camera-facing model points with an observed point within 3 mm
     d2_mo = corr.d2_m2.masked_fill(~c.valid[..., None], UNSEEN_M2).min(dim=1).values  # (B, Q)
     facing = corr.seen.to(f.dtype)  # the camera-facing model points (point_features' mask)
@@ -186,7 +187,7 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     n_model = torch.nn.functional.normalize(corr.target_normal, dim=-1)
     e = -(f[..., 9:12] * n_model).sum(-1)
     J = torch.cat([torch.cross(p_n, n_model, dim=-1), n_model], dim=-1)
-    b_gn = _wmean(J * e[..., None], trim_w)
+    b_gn = weighted_mean(J * e[..., None], trim_w)
     JtJ = torch.einsum("bki,bkj,bk->bij", J, J, trim_w) / trim_w.sum(1).clamp_min(1e-6)[:, None, None]
     damp = 1e-2 * JtJ.diagonal(dim1=1, dim2=2).mean(-1).clamp_min(1e-6)[:, None, None] * torch.eye(6)
     step = torch.linalg.solve(JtJ + damp, b_gn[..., None])[..., 0]  # one damped Gauss-Newton step

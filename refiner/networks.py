@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from refiner.features import (POINT_FEATURES, POOLED_FEATURES, CandidateInputs, point_features, pooled_features,
-                               pooling_weights)
+                               pooling_weights, weighted_mean)
 from refiner.inputs import CONTEXT_FEATURES
 from refiner.se3_update import XI_MAX, bounded_residual
 from refiner.wavelet_kan import ResidualNorm, WaveletKANLayer
@@ -139,7 +139,7 @@ class RefinerNet(nn.Module):
         f, valid, w = feats["points"], feats["valid"], feats["weights"]
         B, K, _ = f.shape
         h = self.point_kan(f.reshape(B * K, -1)).reshape(B, K, -1)
-        mean = (h * w[..., None]).sum(1) / w.sum(1, keepdim=True).clamp_min(1e-6)
+        mean = weighted_mean(h, w)
         peak = h.masked_fill(~valid[..., None], -1e4).max(1).values
         return torch.cat([mean, torch.where(valid.any(1, keepdim=True), peak, torch.zeros_like(peak))], dim=1)
 

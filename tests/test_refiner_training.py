@@ -142,8 +142,6 @@ def test_on_clean_crops_the_refiner_learns_rotation_too():
 
 def test_a_format_3_checkpoint_loads_without_segments(tmp_path):
     """Weights trained before the segments (format 3) keep their inputs: ``segments`` is off."""
-    import dataclasses
-
     from refiner.checkpoint import _digest
 
     net = RefinerNet(NetConfig())
