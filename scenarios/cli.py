@@ -152,13 +152,14 @@ def cmd_train(args) -> int:
     data, provenance = cached_training_set(datasets, seed=args.seed, progress=progress)
     progress.close()
     t_train = time.perf_counter()
-    torch.manual_seed(args.seed)
+    train_seed = args.seed if args.train_seed is None else args.train_seed
+    torch.manual_seed(train_seed)
     net = RefinerNet(cfg)
     progress = _progress(args.epochs, "epochs")
-    history = train(net, data, epochs=args.epochs, seed=args.seed, progress=progress)
+    history = train(net, data, epochs=args.epochs, seed=train_seed, progress=progress)
     progress.close()
     t_end = time.perf_counter()
-    provenance.update(refiner=args.refiner, epochs=args.epochs, final_loss=history[-1],
+    provenance.update(refiner=args.refiner, epochs=args.epochs, final_loss=history[-1], train_seed=train_seed,
                       scenario=None if args.data else args.scenario)
     digest = save_checkpoint(Path(args.out), net, provenance)
     print(f"trained {args.refiner} on {provenance['candidates']} candidates from {n_scenes} scenes; "
@@ -272,6 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", default=None, help="instead of --scenes: comma-separated BOP dataset folders")
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--seed", type=int, default=1000, help="scene generation and training seed")
+    p.add_argument("--train-seed", type=int, default=None,
+                   help="seed of the initial weights and batch order only (default: --seed); the cached scenes "
+                        "and candidates stay those of --seed, so a model's spread over training runs can be measured")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_train)
 

@@ -4,6 +4,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 from scenarios.bop_export import write_models, write_scene
 from scenarios.propose import propose_dataset
@@ -63,6 +64,21 @@ def test_train_then_refine_is_deterministic(dataset, tmp_path):
     assert np.allclose(num(a, 3), num(b, 3), atol=1e-3)  # confidence
     side = json.loads((dataset / "refined" / "waveletkan-compact-perturbed.json").read_text())
     assert all(0.0 <= c["confidence"] <= 1.0 and c["residual_t_mm"] <= 20 * 3 ** 0.5 for c in side["candidates"])
+
+
+def test_train_seed_sets_the_weights_and_is_recorded(dataset, tmp_path):
+    from refiner.checkpoint import load_checkpoint
+
+    nets = {}
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        r = cli("train", "--refiner", "waveletkan-compact", "--data", dataset, "--epochs", "1", "--train-seed", seed,
+                "--out", tmp_path / f"{name}.pt")
+        assert r.returncode == 0, r.stderr
+        nets[name] = load_checkpoint(tmp_path / f"{name}.pt")
+    assert nets["a"][1]["provenance"]["train_seed"] == 3 and nets["c"][1]["provenance"]["train_seed"] == 4
+    assert nets["a"][1]["sha256"] == nets["b"][1]["sha256"]  # same data, same seed: the same weights
+    w = lambda n: nets[n][0].residual.weight
+    assert not torch.equal(w("a"), w("c"))
 
 
 def test_bad_refiner_and_checkpoint_exit_2(dataset, tmp_path):
