@@ -76,9 +76,10 @@ def test_train_seed_sets_the_weights_and_is_recorded(dataset, tmp_path):
         assert r.returncode == 0, r.stderr
         nets[name] = load_checkpoint(tmp_path / f"{name}.pt")
     assert nets["a"][1]["provenance"]["train_seed"] == 3 and nets["c"][1]["provenance"]["train_seed"] == 4
-    assert nets["a"][1]["sha256"] == nets["b"][1]["sha256"]  # same data, same seed: the same weights
-    w = lambda n: nets[n][0].residual.weight
-    assert not torch.equal(w("a"), w("c"))
+    # same data and seed: the same weights (up to the last float32 bits two processes' BLAS sums may differ by)
+    weights = {n: torch.cat([t.flatten() for t in net.state_dict().values()]) for n, (net, _) in nets.items()}
+    assert torch.allclose(weights["a"], weights["b"], atol=1e-5)
+    assert (weights["a"] - weights["c"]).abs().max() > 1e-3
 
 
 def test_bad_refiner_and_checkpoint_exit_2(dataset, tmp_path):
