@@ -5,10 +5,10 @@ import torch
 
 from cell.part_catalog import PART_NAMES, get_part
 from perception.object_model import from_part
-from refiner.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from refiner.checkpoint import CheckpointError, _digest, load_checkpoint, save_checkpoint
 from refiner.inputs import CONTEXT_FEATURES, SceneObservation
 from refiner.networks import NetConfig, RefinerNet
-from refiner.training import make_samples, refine_samples, train
+from refiner.training import _inputs, make_samples, refine_samples, train
 
 
 def synthetic_scene(n_parts=6, seed=0):
@@ -140,19 +140,23 @@ def test_on_clean_crops_the_refiner_learns_rotation_too():
     assert re1 < 0.7 * re0 and te1 < 0.4 * te0
 
 
+def older_checkpoint(tmp_path, fmt: str, predates: tuple) -> tuple[dict, object]:
+    """(blob, path) of a default network's checkpoint rewritten as format ``fmt``, whose config
+    lacks the entries ``predates`` (with a matching content hash)."""
+    save_checkpoint(tmp_path / "w.pt", RefinerNet(NetConfig()), {})
+    blob = torch.load(tmp_path / "w.pt", weights_only=True)
+    assert blob["format"] == "binpick-refiner-5" and blob["config"]["segments"] is True
+    old = {k: v for k, v in blob["config"].items() if k not in predates}
+    blob.update(format=fmt, config=old, sha256=_digest(blob["state_dict"], old))
+    path = tmp_path / f"{fmt}.pt"
+    torch.save(blob, path)
+    return blob, path
+
+
 def test_a_format_3_checkpoint_loads_without_segments(tmp_path):
     """Weights trained before the segments (format 3) keep their inputs: ``segments`` is off."""
-    from refiner.checkpoint import _digest
-
-    net = RefinerNet(NetConfig())
-    path = tmp_path / "w.pt"
-    save_checkpoint(path, net, {})
-    blob = torch.load(path, weights_only=True)
-    assert blob["format"] == "binpick-refiner-5" and blob["config"]["segments"] is True
-    old = {k: v for k, v in blob["config"].items() if k not in ("segments", "point_width")}
-    blob.update(format="binpick-refiner-3", config=old, sha256=_digest(blob["state_dict"], old))
-    torch.save(blob, tmp_path / "v3.pt")
-    loaded, meta = load_checkpoint(tmp_path / "v3.pt")
+    blob, path = older_checkpoint(tmp_path, "binpick-refiner-3", ("segments", "point_width"))
+    loaded, meta = load_checkpoint(path)
     assert loaded.cfg == dataclasses.replace(NetConfig(), segments=False) and meta["format"] == "binpick-refiner-3"
     blob["format"] = "binpick-refiner-2"
     torch.save(blob, tmp_path / "v2.pt")
@@ -169,8 +173,6 @@ def test_the_point_embedding_pools_points_in_any_order_and_learns():
     net = RefinerNet(NetConfig(point_width=8))
     torch.nn.init.normal_(net.residual.weight, std=0.1)
     net.eval()
-    from refiner.training import _inputs
-
     inputs = _inputs(data, slice(None))
     perm = torch.randperm(inputs.points.shape[1])
     fields = ("points", "valid", "normals", "confidence", "rgb")
@@ -188,13 +190,6 @@ def test_the_point_embedding_pools_points_in_any_order_and_learns():
 
 
 def test_a_format_4_checkpoint_loads_without_the_point_embedding(tmp_path):
-    from refiner.checkpoint import _digest
-
-    net = RefinerNet(NetConfig())
-    save_checkpoint(tmp_path / "w.pt", net, {})
-    blob = torch.load(tmp_path / "w.pt", weights_only=True)
-    old = {k: v for k, v in blob["config"].items() if k != "point_width"}
-    blob.update(format="binpick-refiner-4", config=old, sha256=_digest(blob["state_dict"], old))
-    torch.save(blob, tmp_path / "v4.pt")
-    loaded, meta = load_checkpoint(tmp_path / "v4.pt")
+    _, path = older_checkpoint(tmp_path, "binpick-refiner-4", ("point_width",))
+    loaded, meta = load_checkpoint(path)
     assert loaded.cfg == NetConfig() and loaded.point_kan is None and meta["format"] == "binpick-refiner-4"
