@@ -17,6 +17,7 @@ import numpy as np
 from cell.bin import ZONES
 from cell.part_catalog import get_part
 from reports.figures import bar_chart, heat_map
+from reports.paired import paired_comparison
 from scenarios.pick_judge import CAUSES
 from scenarios.run_store import RunStore
 
@@ -126,7 +127,7 @@ def build_report(out_dir: Path) -> Path:
     rep = Path(out_dir) / "report"
     rep.mkdir(parents=True, exist_ok=True)
     refiners = sorted({p["refiner"] for p in picks})
-    summary = {"config": config, "code_version": code, "refiners": {}}
+    summary = {"config": config, "code_version": code, "refiners": {}, "paired": paired_comparison(picks)}
     figures = []
     for r in refiners:
         s = refiner_summary([p for p in picks if p["refiner"] == r], [x[1:] for x in refined if x[0] == r])
@@ -194,6 +195,7 @@ def _page(summary: dict, refiners: list[str], figures: list[Path]) -> str:
         f"{S[r]['pick_success_ci95'][1]:.1%}]</td><td>{S[r]['picks']}</td><td>{S[r]['refine_ms_median']:.1f}</td></tr>"
         for r in refiners)
     imgs = "".join(f'<figure><img src="{f.name}" alt="{html.escape(f.stem)}"></figure>' for f in figures)
+    paired = _paired_table(summary["paired"], refiners) if len(refiners) > 1 else ""
     cfg = html.escape(json.dumps({**summary["config"], "code_version": summary["code_version"]}, sort_keys=True))
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>binpick campaign report</title>"
             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
@@ -201,4 +203,18 @@ def _page(summary: dict, refiners: list[str], figures: list[Path]) -> str:
             "</style></head><body><h1>binpick campaign report</h1>"
             f"<p><code>{cfg}</code></p><h2>Table 1: refiners compared</h2><table>{head}{rows}</table>"
             "<p>te / re / ADD-S over every refined candidate; pick success over every pick attempt (one cause per "
-            f"failure, see the README).</p><h2>Figures</h2>{imgs}<p>Numbers: summary.json.</p></body></html>")
+            f"failure, see the README).</p>{paired}<h2>Figures</h2>{imgs}<p>Numbers: summary.json.</p></body></html>")
+
+
+def _paired_table(paired: dict, refiners: list[str]) -> str:
+    """Row A, column B: scenes where A picked more parts than B - fewer, and the sign test's p."""
+    def cell(a, b):
+        if a == b:
+            return "<td>-</td>"
+        c = paired[a][b]
+        text = f"{c['ahead']}-{c['behind']} (p {c['p']:.3f})"
+        return f"<td><b>{text}</b></td>" if c["p"] < 0.05 else f"<td>{text}</td>"
+    head = "<tr><th>A \\ B</th>" + "".join(f"<th>{html.escape(b)}</th>" for b in refiners) + "</tr>"
+    rows = "".join(f"<tr><th>{html.escape(a)}</th>{''.join(cell(a, b) for b in refiners)}</tr>" for a in refiners)
+    return ("<h2>Paired by scene</h2><table>" + head + rows + "</table><p>Scenes where the row's refiner picked more "
+            "parts than the column's - fewer (ties left out), and the exact two-sided sign test; bold: p &lt; 0.05.</p>")

@@ -188,6 +188,7 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     cells = sum(c["picks"] for z in s["failure_heat_map"].values() for c in z.values())
     assert cells == len(picks)
     assert summary["config"]["refiners"] == ["oracle"]
+    assert summary["paired"] == {"oracle": {}} and "Paired by scene" not in page  # nothing to pair with
     from scenarios.code_version import code_version
     assert summary["code_version"] == code_version() and len(code_version()) == 16
     assert set(summary["refiners"]["oracle"]["executable_pose_recall_by_family"].values()) == {1.0}  # oracle poses

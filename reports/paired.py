@@ -1,0 +1,48 @@
+"""Paired comparison of refiners over the same scenes: which one picks more parts, scene by scene.
+
+A ``compare`` campaign picks the same piles with every refiner, so two refiners can be compared
+scene by scene (and sweep level by level): A is ahead in a scene when it picked more parts there
+than B. Scenes where both picked as many are ties and are dropped, and the exact two-sided sign
+test (scipy's ``binomtest``, p = 0.5) gives the chance of a split at least this uneven if neither
+refiner were better. This uses the pairing that the per-refiner Wilson intervals ignore, so it
+separates refiners that the intervals cannot.
+"""
+from __future__ import annotations
+
+from itertools import combinations
+
+from scipy.stats import binomtest
+
+
+def parts_picked(picks: list[dict]) -> dict[str, dict[tuple, int]]:
+    """Successful picks per refiner and scene: {refiner: {(scene_id, sweep_value): count}}."""
+    out: dict[str, dict[tuple, int]] = {}
+    for p in picks:
+        scenes = out.setdefault(p["refiner"], {})
+        key = (p["scene_id"], p.get("sweep_value"))
+        scenes[key] = scenes.get(key, 0) + int(bool(p["success"]))
+    return out
+
+
+def sign_test_p(ahead: int, behind: int) -> float:
+    """Exact two-sided sign test over the untied scenes (1.0 when every scene is a tie)."""
+    n = ahead + behind
+    return 1.0 if n == 0 else float(binomtest(ahead, n, 0.5).pvalue)
+
+
+def paired_comparison(picks: list[dict]) -> dict[str, dict[str, dict]]:
+    """{A: {B: {"scenes", "ahead", "behind", "ties", "parts_per_scene_diff", "p"}}} for every ordered
+    pair of refiners, over the scenes both picked (``ahead``: scenes where A picked more parts than
+    B; ``parts_per_scene_diff``: mean of A's minus B's parts over those scenes)."""
+    by = parts_picked(picks)
+    out: dict[str, dict[str, dict]] = {r: {} for r in sorted(by)}
+    for a, b in combinations(sorted(by), 2):
+        shared = sorted(set(by[a]) & set(by[b]), key=str)
+        diff = [by[a][s] - by[b][s] for s in shared]
+        ahead, behind = sum(d > 0 for d in diff), sum(d < 0 for d in diff)
+        p = sign_test_p(ahead, behind)
+        mean = sum(diff) / len(diff) if diff else float("nan")
+        row = {"scenes": len(shared), "ties": len(shared) - ahead - behind, "p": p}
+        out[a][b] = {**row, "ahead": ahead, "behind": behind, "parts_per_scene_diff": mean}
+        out[b][a] = {**row, "ahead": behind, "behind": ahead, "parts_per_scene_diff": -mean}
+    return out
