@@ -5,7 +5,9 @@ scene by scene (and sweep level by level): A is ahead in a scene when it picked 
 than B. Scenes where both picked as many are ties and are dropped, and the exact two-sided sign
 test (scipy's ``binomtest``, p = 0.5) gives the chance of a split at least this uneven if neither
 refiner were better. This uses the pairing that the per-refiner Wilson intervals ignore, so it
-separates refiners that the intervals cannot.
+separates refiners that the intervals cannot. Nine refiners make 36 pairs, and about two of them
+fall below p = 0.05 by chance alone, so every pair also carries Holm's step-down adjustment over
+all the campaign's pairs (``p_holm``), which holds the chance of any false call to 0.05.
 """
 from __future__ import annotations
 
@@ -30,13 +32,26 @@ def sign_test_p(ahead: int, behind: int) -> float:
     return 1.0 if n == 0 else float(binomtest(ahead, n, 0.5).pvalue)
 
 
+def holm_adjusted(p_values: list[float]) -> list[float]:
+    """Holm's step-down adjusted p-values, in the order given: the i-th smallest of m is multiplied
+    by m - i + 1, then made non-decreasing in that order and capped at 1."""
+    order = sorted(range(len(p_values)), key=lambda i: p_values[i])
+    out, running = [1.0] * len(p_values), 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(p_values) - rank) * p_values[i]))
+        out[i] = running
+    return out
+
+
 def paired_comparison(picks: list[dict]) -> dict[str, dict[str, dict]]:
-    """{A: {B: {"scenes", "ahead", "behind", "ties", "parts_per_scene_diff", "p"}}} for every ordered
-    pair of refiners, over the scenes both picked (``ahead``: scenes where A picked more parts than
-    B; ``parts_per_scene_diff``: mean of A's minus B's parts over those scenes)."""
+    """{A: {B: {"scenes", "ahead", "behind", "ties", "parts_per_scene_diff", "p", "p_holm"}}} for
+    every ordered pair of refiners, over the scenes both picked (``ahead``: scenes where A picked
+    more parts than B; ``parts_per_scene_diff``: mean of A's minus B's parts over those scenes;
+    ``p_holm``: ``p`` adjusted over all the unordered pairs)."""
     by = parts_picked(picks)
     out: dict[str, dict[str, dict]] = {r: {} for r in sorted(by)}
-    for a, b in combinations(sorted(by), 2):
+    pairs = list(combinations(sorted(by), 2))
+    for a, b in pairs:
         shared = sorted(set(by[a]) & set(by[b]), key=str)
         diff = [by[a][s] - by[b][s] for s in shared]
         ahead, behind = sum(d > 0 for d in diff), sum(d < 0 for d in diff)
@@ -45,4 +60,6 @@ def paired_comparison(picks: list[dict]) -> dict[str, dict[str, dict]]:
         row = {"scenes": len(shared), "ties": len(shared) - ahead - behind, "p": p}
         out[a][b] = {**row, "ahead": ahead, "behind": behind, "parts_per_scene_diff": mean}
         out[b][a] = {**row, "ahead": behind, "behind": ahead, "parts_per_scene_diff": -mean}
+    for (a, b), adjusted in zip(pairs, holm_adjusted([out[a][b]["p"] for a, b in pairs])):
+        out[a][b]["p_holm"] = out[b][a]["p_holm"] = adjusted
     return out

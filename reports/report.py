@@ -212,9 +212,10 @@ def _paired_table(paired: dict, refiners: list[str]) -> str:
         if a == b:
             return "<td>-</td>"
         c = paired[a][b]
-        text = f"{c['ahead']}-{c['behind']} (p {c['p']:.3f})"
-        return f"<td><b>{text}</b></td>" if c["p"] < 0.05 else f"<td>{text}</td>"
+        text = f"{c['ahead']}-{c['behind']} (p {c['p']:.3f}, Holm {c['p_holm']:.3f})"
+        return f"<td><b>{text}</b></td>" if c["p_holm"] < 0.05 else f"<td>{text}</td>"
     head = "<tr><th>A \\ B</th>" + "".join(f"<th>{html.escape(b)}</th>" for b in refiners) + "</tr>"
     rows = "".join(f"<tr><th>{html.escape(a)}</th>{''.join(cell(a, b) for b in refiners)}</tr>" for a in refiners)
     return ("<h2>Paired by scene</h2><table>" + head + rows + "</table><p>Scenes where the row's refiner picked more "
-            "parts than the column's - fewer (ties left out), and the exact two-sided sign test; bold: p &lt; 0.05.</p>")
+            "parts than the column's - fewer (ties left out), the exact two-sided sign test, and its p adjusted over "
+            "all the pairs (Holm); bold: adjusted p &lt; 0.05.</p>")

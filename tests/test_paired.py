@@ -1,5 +1,5 @@
 """Paired comparison of refiners by scene (reports.paired) and its table in the report."""
-from reports.paired import paired_comparison, parts_picked, sign_test_p
+from reports.paired import holm_adjusted, paired_comparison, parts_picked, sign_test_p
 
 
 def _picks(refiner: str, per_scene: dict, sweep=None) -> list[dict]:
@@ -43,4 +43,15 @@ def test_the_report_table_marks_significant_pairs():
 
     picks = _picks("a", {s: (2, 0) for s in range(8)}) + _picks("b", {s: (1, 1) for s in range(8)})
     page = _paired_table(paired_comparison(picks), ["a", "b"])
-    assert "<b>8-0 (p 0.008)</b>" in page and "0-8 (p 0.008)" in page and "Paired by scene" in page
+    assert "<b>8-0 (p 0.008, Holm 0.008)</b>" in page and "0-8 (p 0.008, Holm 0.008)" in page  # one pair: no adjustment
+    assert "Paired by scene" in page
+
+
+def test_holm_adjustment_known_values_and_every_pair_carries_it():
+    adj = holm_adjusted([0.01, 0.04, 0.03, 0.5])  # sorted: 0.01 x 4, 0.03 x 3, 0.04 x 2, 0.5 x 1
+    assert [round(a, 10) for a in adj] == [0.04, 0.09, 0.09, 0.5]
+    assert holm_adjusted([0.6, 0.6]) == [1.0, 1.0] and holm_adjusted([]) == []
+    picks = _picks("a", {s: (2, 0) for s in range(8)}) + _picks("b", {s: (1, 1) for s in range(8)})
+    picks += _picks("c", {s: (1, 1) for s in range(8)})
+    P = paired_comparison(picks)  # a-b and a-c at p = 2/256, b-c all ties (p = 1), three pairs
+    assert P["a"]["b"]["p_holm"] == P["b"]["a"]["p_holm"] == 3 * 2 / 256 and P["b"]["c"]["p_holm"] == 1.0
