@@ -207,7 +207,7 @@ def _page(summary: dict, refiners: list[str], figures: list[Path]) -> str:
 
 
 def _paired_table(paired: dict, refiners: list[str]) -> str:
-    """Row A, column B: scenes where A picked more parts than B - fewer, and the sign test's p."""
+    """Row A, column B: scenes where A picked more parts than B - fewer, the sign test's p and its Holm adjustment."""
     def cell(a, b):
         if a == b:
             return "<td>-</td>"
