@@ -5,8 +5,8 @@ scene by scene (and sweep level by level): A is ahead in a scene when it picked 
 than B. Scenes where both picked as many are ties and are dropped, and the exact two-sided sign
 test (scipy's ``binomtest``, p = 0.5) gives the chance of a split at least this uneven if neither
 refiner were better. This uses the pairing that the per-refiner Wilson intervals ignore, so it
-separates refiners that the intervals cannot. Nine refiners make 36 pairs, and about two of them
-fall below p = 0.05 by chance alone, so every pair also carries Holm's step-down adjustment over
+separates refiners that the intervals cannot. Nine refiners make 36 pairs, and up to about two of
+them fall below p = 0.05 by chance alone, so every pair also carries Holm's step-down adjustment over
 all the campaign's pairs (``p_holm``), which holds the chance of any false call to 0.05.
 """
 from __future__ import annotations
@@ -52,7 +52,7 @@ def paired_comparison(picks: list[dict]) -> dict[str, dict[str, dict]]:
     out: dict[str, dict[str, dict]] = {r: {} for r in sorted(by)}
     pairs = list(combinations(sorted(by), 2))
     for a, b in pairs:
-        shared = sorted(set(by[a]) & set(by[b]), key=str)
+        shared = set(by[a]) & set(by[b])
         diff = [by[a][s] - by[b][s] for s in shared]
         ahead, behind = sum(d > 0 for d in diff), sum(d < 0 for d in diff)
         p = sign_test_p(ahead, behind)
