@@ -14,6 +14,12 @@ import torch
 from scipy.spatial import cKDTree
 
 
+def cloud_tree(points: np.ndarray) -> cKDTree:
+    """KD-tree of a cloud (N, D) for exact ball and nearest queries: sliding-midpoint splits, which
+    build in about half the time of the default median splits and answer the same queries."""
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
+
+
 @dataclasses.dataclass(frozen=True)
 class Crops:
     """K observed points per candidate, in the candidate (part) frame."""
@@ -44,7 +50,7 @@ def crop_points(points_cam: torch.Tensor, T_cam_part: torch.Tensor, half_extent_
     if B == 0:
         return Crops(index, valid, pts)
     if tree is None:
-        tree = cKDTree(points_cam.double().numpy())
+        tree = cloud_tree(points_cam.double().numpy())
     near = tree.query_ball_point(T_cam_part[:, :3, 3].double().numpy(),
                                  box.norm(dim=1).double().numpy() + 1e-9, return_sorted=True)
     sizes = np.fromiter((len(c) for c in near), np.int64, B)
@@ -55,17 +61,15 @@ def crop_points(points_cam: torch.Tensor, T_cam_part: torch.Tensor, half_extent_
     local = torch.einsum("mi,mij->mj", points_cam.index_select(0, flat) - t, R)  # R^T (p - t), row-wise
     inside = (local.abs() <= box.index_select(0, owner)).all(dim=-1)
     flat, owner, local = flat[inside], owner[inside], local[inside]
-    counts = torch.bincount(owner, minlength=B).tolist()
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    rows, cols, src = [], [], []
-    for b, (n, s) in enumerate(zip(counts, starts)):
-        if n > k:
-            src.append(s + torch.randperm(n, generator=generator)[:k])
-            n = k
-        else:
-            src.append(torch.arange(s, s + n))
-        rows.append(torch.full((n,), b, dtype=torch.long))
-        cols.append(torch.arange(n))
-    rows, cols, src = torch.cat(rows), torch.cat(cols), torch.cat(src)
+    counts = np.bincount(owner.numpy(), minlength=B)
+    starts = np.cumsum(counts) - counts
+    kept = np.minimum(counts, k)
+    out_starts = np.cumsum(kept) - kept
+    rows = np.repeat(np.arange(B), kept)
+    cols = np.arange(int(kept.sum())) - np.repeat(out_starts, kept)
+    src = np.repeat(starts, kept) + cols
+    for b in np.flatnonzero(counts > k):  # in candidate order: the generator's draws are the crops'
+        src[out_starts[b]:out_starts[b] + k] = starts[b] + torch.randperm(int(counts[b]), generator=generator)[:k].numpy()
+    rows, cols, src = torch.from_numpy(rows), torch.from_numpy(cols), torch.from_numpy(src)
     index[rows, cols], valid[rows, cols], pts[rows, cols] = flat[src], True, local[src]
     return Crops(index, valid, pts)

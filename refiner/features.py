@@ -63,6 +63,8 @@ class CandidateInputs:
 
 UNSEEN_M2 = 1.0
 """Squared distance (m^2) added to model points that cannot be seen, so no correspondence picks them."""
+COVER_M = 0.003
+"""A model point with an observed point this close (metres) counts as covered (the model-side coverage)."""
 NORMAL_SIGMA = 0.1
 """Normal agreement exp(-(1 - n_obs . n_model) / sigma): 1 when parallel, 0.22 at 32 degrees, 0.007 at 60."""
 
@@ -83,8 +85,8 @@ class Correspondences(NamedTuple):
     """(B, K, 3) sum_j alpha_ij n_j (not normalised; zero when no normals are given)."""
     nearest_m: torch.Tensor
     """(B, K) distance to the nearest (seen) model point, metres."""
-    d2_m2: torch.Tensor
-    """(B, K, Q) squared distances (m^2, UNSEEN_M2 added to unseen model points), without gradient."""
+    within_cover: torch.Tensor
+    """(B, K, Q) bool: observed point i lies within COVER_M of (seen) model point j."""
     seen: torch.Tensor
     """(B, Q) bool: the model points that took part (all when no ``seen`` mask was given)."""
 
@@ -103,15 +105,19 @@ def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, 
         if seen is not None:
             q2 = q2 + (~seen).to(q.dtype) * UNSEEN_M2
         partial = torch.baddbmm(q2[:, None, :], p, q.transpose(1, 2), alpha=-2.0)  # |q|^2 - 2 p.q
-        d2 = (partial + p.pow(2).sum(-1, keepdim=True)).clamp_min_(0.0)
+        p2 = p.pow(2).sum(-1, keepdim=True)
+        d2 = partial + p2  # squared distances, m^2 (UNSEEN_M2 more to unseen model points; may round below 0)
+        within_cover = d2 < COVER_M ** 2
+        # rounding x + p2 is monotone in x, so this is the row minimum of d2, bit for bit
+        nearest_m = (partial.min(dim=-1).values + p2[..., 0]).clamp_min_(0.0).sqrt_()
     if hard:
-        alpha = torch.nn.functional.one_hot(d2.argmin(dim=-1), q.shape[1]).to(p.dtype)
+        alpha = torch.nn.functional.one_hot(d2.clamp_min_(0.0).argmin(dim=-1), q.shape[1]).to(p.dtype)
     else:
         alpha = torch.softmax(partial * (-1.0 / tau_m.pow(2)), dim=-1)
     qn = torch.cat([q, q_normals if q_normals is not None else torch.zeros_like(q)], dim=-1)
     target = alpha @ qn
     seen = torch.ones(q.shape[:2], dtype=torch.bool) if seen is None else seen
-    return Correspondences(alpha, target[..., :3], target[..., 3:], d2.min(dim=-1).values.sqrt(), d2, seen)
+    return Correspondences(alpha, target[..., :3], target[..., 3:], nearest_m, within_cover, seen)
 
 
 def inlier_weight(d_m: torch.Tensor, tau_m: torch.Tensor) -> torch.Tensor:
@@ -174,10 +180,9 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     trimmed = weighted_mean(f[..., 9:13], trim_w)
     support = c.valid.to(f.dtype).mean(1, keepdim=True)
     mean_conf = weighted_mean(c.confidence[..., None], c.valid.to(f.dtype))
-    # model side: the share of camera-facing model points with an observed point within 3 mm
-    d2_mo = corr.d2_m2.masked_fill(~c.valid[..., None], UNSEEN_M2).min(dim=1).values  # (B, Q)
+    # model side: the share of camera-facing model points with an observed point within COVER_M
     facing = corr.seen.to(f.dtype)  # the camera-facing model points (point_features' mask)
-    covered = (d2_mo < 0.003 ** 2).to(f.dtype)
+    covered = (corr.within_cover & c.valid[..., None]).any(dim=1).to(f.dtype)  # (B, Q)
     coverage = (covered * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
     # the point-to-plane normal equations of the soft correspondences, for the local update
     # [Exp(w) | d] that moves the model onto the observation: J_i = [q_i x n_i, n_i] (q_i ~ p_i),

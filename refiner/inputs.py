@@ -14,7 +14,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from cell.bin import ZONES, BinSpec, wall_distances_m, zone_of
-from refiner.crop import crop_points
+from refiner.crop import cloud_tree, crop_points
 from refiner.features import CandidateInputs
 
 CROP_POINTS = 128
@@ -52,14 +52,14 @@ class SceneObservation:
     @functools.cached_property
     def tree_cam(self) -> cKDTree:
         """KD-tree of ``points_cam`` (built on first use, shared by every crop of this observation)."""
-        return cKDTree(np.asarray(self.points_cam, float))
+        return cloud_tree(np.asarray(self.points_cam, float))
 
     @functools.cached_property
     def floor_trees_xy(self) -> tuple[cKDTree, cKDTree]:
         """2-D KD-trees over the bin-frame (x, y) of all points and of those above the floor (> 5 mm)."""
         T_bin_cam = np.linalg.inv(self.T_cam_bin)
         p_bin = (T_bin_cam[:3, :3] @ np.asarray(self.points_cam, float).T).T + T_bin_cam[:3, 3]
-        return cKDTree(p_bin[:, :2]), cKDTree(p_bin[p_bin[:, 2] > 0.005, :2])
+        return cloud_tree(p_bin[:, :2]), cloud_tree(p_bin[p_bin[:, 2] > 0.005, :2])
 
 
 def bin_context(obs: SceneObservation, T_cam_part: np.ndarray, radius_m: float = 0.05) -> np.ndarray:
@@ -87,11 +87,31 @@ def even_subset(index: np.ndarray, n: int) -> np.ndarray:
 def seen_model_points(m, camera_local: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
     """(q points (q, 3), their normals (q, 3)) of model ``m`` for a camera at ``camera_local`` (3,),
     part frame: evenly among the surface samples facing it, filled up with the others when fewer face it."""
-    facing = ((camera_local - m.points_m) * m.normals).sum(axis=1) > 0
-    sel = even_subset(np.flatnonzero(facing), q)
-    if len(sel) < q:
-        sel = np.concatenate([sel, even_subset(np.flatnonzero(~facing), q - len(sel))])
-    return m.points_m[sel], m.normals[sel]
+    points, normals = seen_model_points_batch([m], np.asarray(camera_local)[None], q)
+    return points[0], normals[0]
+
+
+def seen_model_points_batch(models: list, camera_local: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
+    """(points (B, q, 3), normals (B, q, 3)): :func:`seen_model_points` of each of ``models`` (B) for
+    its camera ``camera_local`` (B, 3), the facing test done once for all candidates of a part
+    (fewer than q per candidate when a model has fewer surface samples)."""
+    sel: list = [None] * len(models)
+    groups: dict[int, list[int]] = {}
+    for b, m in enumerate(models):
+        groups.setdefault(id(m), []).append(b)
+    for rows in groups.values():
+        m = models[rows[0]]
+        d = (camera_local[rows][:, None, :] - m.points_m[None]) * m.normals[None]
+        facing = d[..., 0] + d[..., 1] + d[..., 2] > 0  # numpy's sum over a length-3 axis, written out
+        for b, f in zip(rows, facing):
+            s = even_subset(np.flatnonzero(f), q)
+            if len(s) < q:
+                s = np.concatenate([s, even_subset(np.flatnonzero(~f), q - len(s))])
+            sel[b] = s
+    if not models:
+        return np.zeros((0, q, 3)), np.zeros((0, q, 3))
+    return (np.stack([m.points_m[s] for m, s in zip(models, sel)]),
+            np.stack([m.normals[s] for m, s in zip(models, sel)]))
 
 
 def loss_points(m) -> np.ndarray:
@@ -138,11 +158,11 @@ def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: in
         conf = conf * torch.from_numpy(segment_weights(obs, idx.numpy(), segments))
     rgb = torch.as_tensor(obs.rgb, dtype=torch.float32)[idx] / 255.0
     cam_local = -torch.einsum("bji,bj->bi", R, T[:, :3, 3])
-    seen = [seen_model_points(m, c, q) for m, c in zip(models, cam_local.double().numpy())]
+    seen_points, seen_normals = seen_model_points_batch(models, cam_local.double().numpy(), q)
     inputs = CandidateInputs(
         points=crops.points_local, valid=crops.valid, normals=normals, confidence=conf, rgb=rgb,
-        model_points=torch.tensor(np.array([s[0] for s in seen]).reshape(-1, q, 3), dtype=torch.float32),
-        model_normals=torch.tensor(np.array([s[1] for s in seen]).reshape(-1, q, 3), dtype=torch.float32),
+        model_points=torch.tensor(seen_points, dtype=torch.float32),
+        model_normals=torch.tensor(seen_normals, dtype=torch.float32),
         radius_m=torch.tensor([m.diameter_m / 2 for m in models], dtype=torch.float32), camera_local=cam_local)
     if not with_context:
         return inputs, torch.zeros(len(models), CONTEXT_FEATURES)

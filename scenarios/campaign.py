@@ -16,6 +16,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from scenarios.memory_allocator import keep_freed_blocks
 from scenarios.run_store import RunStore
 from scenarios.seeds import scene_seed
 from scenarios.spec import Scenario, load_scenario
@@ -46,6 +47,7 @@ def _run_scene(job: tuple) -> tuple[str, int, dict, float]:
     from scenarios.live_refiner import pick_refiner
     from scenarios.pick_session import pick_scene
 
+    keep_freed_blocks()  # a worker process of the pool or of Ray starts without the CLI's setting
     t0 = time.perf_counter()
     value, level = load_scenario(scenario).sweep_levels()[scene_id // scenes]
     record = pick_scene(level, scene_seed(seed, scene_id % scenes), pick_refiner(refiner_name), tool, max_picks)

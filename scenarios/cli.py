@@ -15,6 +15,7 @@ from pathlib import Path
 from scenarios.cli_common import UsageError
 from scenarios.cli_common import progress_bar as _progress
 from scenarios.cli_picking import cmd_compare, cmd_demo, cmd_export, cmd_pick, cmd_report, cmd_run
+from scenarios.memory_allocator import keep_freed_blocks
 
 log = logging.getLogger("binpick")
 
@@ -352,6 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    keep_freed_blocks()
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)

@@ -167,3 +167,63 @@ def test_model_points_are_taken_from_the_side_that_faces_the_camera():
     # the loss's points cover the whole part, both sides
     lp = loss_points(m)
     assert len(lp) == 128 and lp[:, 2].min() < m.points_m[:, 2].min() + 0.003 and lp[:, 2].max() > m.points_m[:, 2].max() - 0.003
+
+
+def test_batched_model_points_are_each_candidates_own_selection():
+    from cell.part_catalog import get_part
+    from perception.object_model import from_part
+    from refiner.inputs import seen_model_points_batch
+
+    a, b = from_part(1, get_part("stepped_block")), from_part(2, get_part("offset_flange"))
+    rng = np.random.default_rng(4)
+    models = [a, b, a, a, b]
+    cams = rng.normal(size=(5, 3)) * 0.4
+    pts, nrm = seen_model_points_batch(models, cams, 256)
+    assert pts.shape == nrm.shape == (5, 256, 3)
+    for i, (m, cam) in enumerate(zip(models, cams)):  # the selection written out, one candidate at a time
+        facing = ((cam - m.points_m) * m.normals).sum(axis=1) > 0
+        sel = np.flatnonzero(facing)
+        sel = sel[np.linspace(0, len(sel) - 1, 256).astype(int)] if len(sel) > 256 else sel
+        if len(sel) < 256:
+            rest = np.flatnonzero(~facing)
+            sel = np.concatenate([sel, rest[np.linspace(0, len(rest) - 1, 256 - len(sel)).astype(int)]])
+        assert np.array_equal(pts[i], m.points_m[sel]) and np.array_equal(nrm[i], m.normals[sel])
+
+
+def test_crop_draws_are_one_randperm_per_full_box_in_candidate_order():
+    gen = torch.Generator().manual_seed(6)
+    pts = torch.rand(3000, 3, generator=gen, dtype=torch.float64) * 0.3 + torch.tensor([-0.15, -0.15, 0.55])
+    T = poses(6, gen)
+    half = torch.tensor([[0.03] * 3, [0.005] * 3, [0.04] * 3, [0.001] * 3, [0.05] * 3, [0.02] * 3], dtype=torch.float64)
+    crops = crop_points(pts, T, half, k=40, margin_m=0.005, generator=torch.Generator().manual_seed(11))
+    ref_gen = torch.Generator().manual_seed(11)
+    full = 0
+    for b in range(6):
+        R, t = T[b, :3, :3].numpy(), T[b, :3, 3].numpy()
+        inside = np.flatnonzero(np.all(np.abs((pts.numpy() - t) @ R) <= half[b].numpy() + 0.005, axis=1))
+        if len(inside) > 40:
+            inside, full = inside[torch.randperm(len(inside), generator=ref_gen)[:40].numpy()], full + 1
+        assert crops.index[b][crops.valid[b]].tolist() == inside.tolist()
+    assert full >= 2 and (~crops.valid).any()  # both kinds of box occur
+
+
+def test_model_side_coverage_counts_only_valid_points_near_facing_model_points():
+    from refiner.features import COVER_M, facing_camera
+    from refiner.inference import COVERAGE
+
+    gen = torch.Generator().manual_seed(8)
+    B, K, Q = 3, 40, 60
+    q = torch.rand(B, Q, 3, generator=gen) * 0.04 - 0.02
+    nq = torch.nn.functional.normalize(torch.randn(B, Q, 3, generator=gen), dim=-1)
+    p = q[:, :K] + torch.randn(B, K, 3, generator=gen) * 0.002
+    valid = torch.rand(B, K, generator=gen) < 0.7
+    c = CandidateInputs(points=p, valid=valid, normals=nq[:, :K], confidence=torch.ones(B, K),
+                        rgb=torch.full((B, K, 3), 0.5), model_points=q, model_normals=nq,
+                        radius_m=torch.full((B,), 0.03), camera_local=torch.tensor([0.0, 0.0, -0.6]).expand(B, 3))
+    got = pooled_features(c, torch.tensor(0.005))[:, COVERAGE]
+    facing = facing_camera(c)
+    for b in range(B):
+        near = [any(valid[b, i] and float((p[b, i] - q[b, j]).norm()) < COVER_M for i in range(K))
+                for j in range(Q) if facing[b, j]]
+        assert 0 < sum(near) < len(near)
+        assert abs(float(got[b]) - sum(near) / len(near)) < 1e-6
