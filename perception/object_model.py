@@ -6,6 +6,7 @@ Built from a catalog PartModel or from a BOP dataset's ``models/obj_NNNNNN.ply``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from pathlib import Path
 
@@ -33,6 +34,11 @@ class ObjectModel:
     axis: np.ndarray | None
     """(3,) continuous symmetry axis through the origin, or None."""
     held_out: bool = False
+
+    @functools.cached_property
+    def half_extent_m(self) -> np.ndarray:
+        """(3,) half the axis-aligned extent of the surface points, model frame."""
+        return np.ptp(self.points_m, axis=0) / 2
 
 
 def _sample(mesh, n: int, seed: int):

@@ -182,7 +182,8 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     mean_conf = weighted_mean(c.confidence[..., None], c.valid.to(f.dtype))
     # model side: the share of camera-facing model points with an observed point within COVER_M
     facing = corr.seen.to(f.dtype)  # the camera-facing model points (point_features' mask)
-    covered = (corr.within_cover & c.valid[..., None]).any(dim=1).to(f.dtype)  # (B, Q)
+    # (B, Q) whether any valid point is within COVER_M: a product of 0/1 values counts them exactly
+    covered = (torch.bmm(c.valid.to(f.dtype)[:, None, :], corr.within_cover.to(f.dtype))[:, 0] > 0).to(f.dtype)
     coverage = (covered * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
     # the point-to-plane normal equations of the soft correspondences, for the local update
     # [Exp(w) | d] that moves the model onto the observation: J_i = [q_i x n_i, n_i] (q_i ~ p_i),

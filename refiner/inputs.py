@@ -146,8 +146,7 @@ def candidate_batch(obs: SceneObservation, T_cam_part: np.ndarray, models, k: in
     gen = torch.Generator().manual_seed(seed)
     T = torch.as_tensor(T_cam_part, dtype=torch.float32)
     pts = torch.as_tensor(obs.points_cam, dtype=torch.float32)
-    half_m = {i: np.ptp(m.points_m, axis=0) / 2 for i, m in {id(m): m for m in models}.items()}  # once per part
-    half = torch.tensor(np.array([half_m[id(m)] for m in models]), dtype=torch.float32)
+    half = torch.tensor(np.array([m.half_extent_m for m in models]).reshape(-1, 3), dtype=torch.float32)
     crops = crop_points(pts, T, half, k, generator=gen, tree=obs.tree_cam)
     R = T[:, :3, :3]
     idx = crops.index
