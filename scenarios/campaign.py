@@ -34,8 +34,10 @@ class CampaignSpec:
     """Picks per scene at most (None: until the bin is empty or the session stops)."""
 
     def config(self, s: Scenario) -> dict:
-        """What identifies the campaign in its store (the scenario by name and content hash)."""
-        blob = json.dumps(dataclasses.asdict(s), sort_keys=True, default=str).encode()
+        """What identifies the campaign in its store (the scenario by name and content hash; not by
+        the path of its file, so that a store resumes from another checkout or directory)."""
+        content = {k: v for k, v in dataclasses.asdict(s).items() if k != "source"}
+        blob = json.dumps(content, sort_keys=True, default=str).encode()
         return {"scenario": s.name, "scenario_sha256": hashlib.sha256(blob).hexdigest()[:16],
                 "refiners": list(self.refiners), "scenes": self.scenes, "seed": self.seed, "tool": self.tool,
                 "max_picks": self.max_picks, "sweep": s.sweep.parameter or None,

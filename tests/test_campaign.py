@@ -146,6 +146,19 @@ def test_a_different_command_on_a_store_is_refused_and_the_store_kept(tiny, seri
     assert picks_of(serial_run) == before
 
 
+def test_the_store_knows_a_scenario_by_content_not_by_path(tiny, tmp_path):
+    from scenarios.spec import load_scenario
+
+    spec = CampaignSpec(tiny, ("oracle",), 2, 7, max_picks=2)
+    moved = tmp_path / "elsewhere" / "tiny.toml"
+    moved.parent.mkdir()
+    moved.write_text(open(tiny).read())
+    assert spec.config(load_scenario(tiny)) == spec.config(load_scenario(str(moved)))
+    changed = tmp_path / "tiny.toml"
+    changed.write_text(open(tiny).read().replace("count = 3", "count = 2"))
+    assert spec.config(load_scenario(tiny)) != spec.config(load_scenario(str(changed)))
+
+
 def test_foreign_or_missing_store_is_refused(tmp_path):
     with pytest.raises(StoreError, match="no run store"):
         RunStore(tmp_path / "nothing", create=False)
