@@ -63,3 +63,23 @@ def paired_comparison(picks: list[dict]) -> dict[str, dict[str, dict]]:
     for (a, b), adjusted in zip(pairs, holm_adjusted([out[a][b]["p"] for a, b in pairs])):
         out[a][b]["p_holm"] = out[b][a]["p_holm"] = adjusted
     return out
+
+
+def paired_lines(paired: dict[str, dict[str, dict]]) -> list[str]:
+    """The unordered pairs of :func:`paired_comparison` as text lines, most significant first: the
+    refiner ahead in more scenes named first (then the one with more parts), the scenes it is
+    ahead-behind-tied, the mean difference in parts per scene, p and Holm's p ('*' where Holm's
+    p < 0.05); a header line first."""
+    rows = []
+    for a in paired:
+        for b, c in paired[a].items():
+            lead = (c["ahead"], c["parts_per_scene_diff"], b) > (c["behind"], -c["parts_per_scene_diff"], a)
+            if lead:  # each pair once, the leader (more scenes ahead, then more parts) first
+                rows.append((c["p"], a, b, c))
+    lines = [f"{'paired by scene':36s} {'ahead-behind-tied':>17s} {'parts/scene':>11s} {'p':>7s} {'Holm p':>7s}"]
+    for p, a, b, c in sorted(rows, key=lambda r: (r[0], r[1], r[2])):
+        mark = " *" if c["p_holm"] < 0.05 else ""
+        split = f"{c['ahead']}-{c['behind']}-{c['ties']}"
+        lines.append(f"{a + ' vs ' + b:36s} {split:>17s} {c['parts_per_scene_diff'] + 0.0:+11.2f} {p:7.3f} "
+                     f"{c['p_holm']:7.3f}{mark}")
+    return lines

@@ -64,12 +64,17 @@ def _campaign(args, refiners: list[str]) -> int:
     store = run_campaign(spec, Path(args.out), workers=args.workers, progress=bar,
                          backend=getattr(args, "backend", "local"), ray_address=getattr(args, "ray_address", None))
     bar.close()
-    rows = summary_rows(store.picks())
+    picks = store.picks()
     store.close()
+    rows = summary_rows(picks)
     print(f"{'refiner':24s} {'scenes':>6s} {'picks':>6s} {'success':>8s} {'te mm':>7s} {'re deg':>7s}  failure causes")
     for r in rows:
         print(f"{r['refiner']:24s} {r['scenes']:6d} {r['picks']:6d} {r['success']:8.1%} {r['te_mm_median']:7.2f} "
               f"{r['re_deg_median']:7.2f}  {r['causes']}")
+    if len(rows) > 1:
+        from reports.paired import paired_comparison, paired_lines
+
+        print("\n".join(paired_lines(paired_comparison(picks))))
     print(f"  {Path(args.out) / 'campaign.sqlite'}")
     return 0
 

@@ -146,6 +146,13 @@ def test_a_different_command_on_a_store_is_refused_and_the_store_kept(tiny, seri
     assert picks_of(serial_run) == before
 
 
+def test_compare_prints_the_refiners_paired_by_scene(tiny, tmp_path, capsys):
+    assert main(["compare", tiny, "--refiners", "oracle,none", "--scenes", "1", "--seed", "7", "--max-picks", "1",
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "paired by scene" in out and ("oracle vs none" in out or "none vs oracle" in out)
+
+
 def test_the_store_knows_a_scenario_by_content_not_by_path(tiny, tmp_path):
     from scenarios.spec import load_scenario
 

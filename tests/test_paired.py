@@ -55,3 +55,17 @@ def test_holm_adjustment_known_values_and_every_pair_carries_it():
     picks += _picks("c", {s: (1, 1) for s in range(8)})
     P = paired_comparison(picks)  # a-b and a-c at p = 2/256, b-c all ties (p = 1), three pairs
     assert P["a"]["b"]["p_holm"] == P["b"]["a"]["p_holm"] == 3 * 2 / 256 and P["b"]["c"]["p_holm"] == 1.0
+
+
+def test_the_text_table_lists_each_pair_once_leader_first_most_significant_first():
+    from reports.paired import paired_lines
+
+    picks = _picks("a", {s: (2, 1) for s in range(8)}) + _picks("b", {s: (1, 2) for s in range(8)})
+    picks += _picks("c", {s: (2, 1) if s < 4 else (1, 0) for s in range(8)})
+    lines = paired_lines(paired_comparison(picks))
+    assert len(lines) == 1 + 3 and lines[0].startswith("paired by scene")
+    first = lines[1].split()
+    assert first[:4] == ["a", "vs", "b", "8-0-0"] and float(first[4]) == 1.0
+    assert float(first[5]) == round(2 / 2 ** 8, 3) and first[-1] == "*"  # Holm: 3 x 0.0078 < 0.05
+    assert any(line.split()[:4] == ["c", "vs", "b", "4-0-4"] for line in lines[1:])
+    assert any(line.split()[:4] == ["a", "vs", "c", "4-0-4"] for line in lines[1:])
