@@ -45,19 +45,25 @@ def _inputs(data: dict, idx) -> CandidateInputs:
 
 def train(net: RefinerNet, data: dict, epochs: int = 30, batch: int = 256, lr: float = 3e-3, seed: int = 0,
           weights: LossWeights = LossWeights(), progress=None) -> list[dict]:
-    """AdamW with cosine decay over ``epochs``; returns per-epoch mean loss terms."""
+    """AdamW with cosine decay over ``epochs``; returns per-epoch mean loss terms.
+
+    A last batch of a single candidate is left out of its epoch (batch normalisation needs two;
+    the next epoch's shuffle takes it in again); fewer than two candidates is a ValueError."""
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
     n = data["T0"].shape[0]
-    steps = epochs * max(1, (n + batch - 1) // batch)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
+    if n < 2:
+        raise ValueError(f"training needs at least 2 candidates, got {n}")
+    starts = [s for s in range(0, n, batch) if n - s > 1]
+    n_used = sum(min(batch, n - s) for s in starts)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=epochs * len(starts), pct_start=0.1)
     history = []
     net.train()
     for epoch in range(epochs):
         perm = torch.randperm(n, generator=gen)
         totals, t0 = {}, time.perf_counter()
-        for start in range(0, n, batch):
+        for start in starts:
             idx = perm[start:start + batch]
             xi, conf = net(_inputs(data, idx), data["context"][idx])
             T_ref = apply_local_update(data["T0"][idx], xi)
@@ -70,7 +76,7 @@ def train(net: RefinerNet, data: dict, epochs: int = 30, batch: int = 256, lr: f
             sched.step()
             terms["loss"] = loss.item()
             for k, v in terms.items():
-                totals[k] = totals.get(k, 0.0) + v * len(idx) / n
+                totals[k] = totals.get(k, 0.0) + v * len(idx) / n_used
         totals["epoch_s"] = time.perf_counter() - t0
         history.append(totals)
         log.info("epoch %d: %s", epoch, {k: round(v, 5) for k, v in totals.items()})

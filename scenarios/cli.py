@@ -152,6 +152,8 @@ def cmd_train(args) -> int:
     progress = _progress(n_scenes, "scenes -> candidates")
     data, provenance = cached_training_set(datasets, seed=args.seed, progress=progress)
     progress.close()
+    if provenance["candidates"] < 2:
+        raise UsageError(f"{provenance['candidates']} training candidates from {n_scenes} scenes; training needs at least 2")
     t_train = time.perf_counter()
     train_seed = args.seed if args.train_seed is None else args.train_seed
     torch.manual_seed(train_seed)

@@ -59,6 +59,15 @@ def test_a_few_training_steps_lower_the_loss(kind):
     assert hist[-1]["loss"] < 0.8 * hist[0]["loss"]
 
 
+def test_a_lone_last_candidate_does_not_stop_training():
+    obs, T0, T_gt, models = synthetic_scene()
+    data = make_samples(obs, T0, T_gt, models)  # 6 candidates: batches of 5 leave one over
+    hist = train(RefinerNet(NetConfig()), data, epochs=2, batch=5)
+    assert len(hist) == 2 and all(np.isfinite(h["loss"]) for h in hist)
+    with pytest.raises(ValueError, match="at least 2 candidates"):
+        train(RefinerNet(NetConfig()), {k: v[:1] for k, v in data.items()}, epochs=1)
+
+
 def test_checkpoint_round_trip_is_deterministic_and_corruption_is_caught(tmp_path):
     obs, T0, T_gt, models = synthetic_scene()
     data = make_samples(obs, T0, T_gt, models)
