@@ -58,6 +58,8 @@ def refine_scene(net, obs: SceneObservation, T0_cam: np.ndarray, models: list, p
     """Refine candidates (B, 4, 4) of ``models`` (B) observed in ``obs``; deterministic per ``seed``.
     ``segments`` (B list of (H, W) bool masks or None) reach the inputs only of a network trained
     with them (``net.cfg.segments``)."""
+    if passes < 1:
+        raise ValueError(f"refinement needs at least 1 pass, not {passes}")
     if not getattr(getattr(net, "cfg", None), "segments", False):
         segments = None
     sec = {"crop": 0.0, "features": 0.0, "network": 0.0}

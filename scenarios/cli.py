@@ -181,6 +181,8 @@ def cmd_refine(args) -> int:
     dataset = Path(args.dataset)
     if not args.refiner and not args.checkpoint:
         raise UsageError("give --refiner NAME (none, icp, a learned refiner or NAME+icp) or --checkpoint FILE")
+    if args.passes < 1:
+        raise UsageError(f"--passes must be at least 1, not {args.passes}")
     refine, net, meta = dataset_refiner(args.refiner or "checkpoint", args.checkpoint, args.passes)
     name = args.refiner or meta["provenance"].get("refiner", Path(args.checkpoint).stem)
     src = dataset / "proposals" / f"{args.proposals}.csv"
