@@ -55,6 +55,8 @@ def train(net: RefinerNet, data: dict, epochs: int = 30, batch: int = 256, lr: f
     n = data["T0"].shape[0]
     if n < 2:
         raise ValueError(f"training needs at least 2 candidates, got {n}")
+    if epochs < 1:
+        raise ValueError(f"training needs at least 1 epoch, got {epochs}")
     starts = [s for s in range(0, n, batch) if n - s > 1]
     n_used = sum(min(batch, n - s) for s in starts)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=epochs * len(starts), pct_start=0.1)

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from scenarios.cli_common import UsageError
+from scenarios.cli_common import UsageError, seed_value
 from scenarios.cli_common import progress_bar as _progress
 from scenarios.cli_picking import cmd_compare, cmd_demo, cmd_export, cmd_pick, cmd_report, cmd_run
 from scenarios.memory_allocator import keep_freed_blocks
@@ -138,6 +138,8 @@ def cmd_train(args) -> int:
     from scenarios.training_data import cached_training_set, generated_dataset
 
     cfg = net_config(args.refiner)
+    if args.epochs < 1:
+        raise UsageError(f"--epochs must be at least 1, not {args.epochs}")
     t_start = time.perf_counter()
     if args.data:
         datasets = [Path(d) for d in args.data.split(",")]
@@ -245,14 +247,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scene", help="build, settle and render one scene; write images and ground truth")
     p.add_argument("scenario", help="bundled scenario name or TOML file")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--out", default="out/scene")
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("export-bop", help="write scenes as a BOP-format dataset")
     p.add_argument("scenario")
     p.add_argument("--scenes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--out", required=True)
     p.add_argument("--clean", action="store_true", help="store noise-free depth and RGB")
     p.set_defaults(func=cmd_export_bop)
@@ -260,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("propose", help="coarse pose proposals for a BOP dataset; writes DATASET/proposals/SOURCE.csv")
     p.add_argument("dataset")
     p.add_argument("--source", default="detector", help="detector, template or perturbed")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_propose)
 
@@ -277,8 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="training", help="the training scenario (seen parts only)")
     p.add_argument("--data", default=None, help="instead of --scenes: comma-separated BOP dataset folders")
     p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--seed", type=int, default=1000, help="scene generation and training seed")
-    p.add_argument("--train-seed", type=int, default=None,
+    p.add_argument("--seed", type=seed_value, default=1000, help="scene generation and training seed")
+    p.add_argument("--train-seed", type=seed_value, default=None,
                    help="seed of the initial weights and batch order only (default: --seed); the cached scenes "
                         "and candidates stay those of --seed, so a model's spread over training runs can be measured")
     p.add_argument("--out", required=True)
@@ -296,8 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("pick", help="pick one scene with a refiner; one line per pick, JSON record with --out")
     p.add_argument("scenario")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--refiner", default="none", help="none, oracle, icp, a learned refiner (see 'binpick train') or NAME+icp")
+    p.add_argument("--seed", type=seed_value, default=0)
+    p.add_argument("--refiner", default=None, help="none, oracle, icp, a learned refiner (see 'binpick train') or "
+                   "NAME+icp (default: none, or the network of --checkpoint)")
     p.add_argument("--checkpoint", default=None, help="weights for a learned refiner (default: the shipped ones)")
     p.add_argument("--tool", default="auto", help="suction, jaw or auto")
     p.add_argument("--max-picks", type=int, default=None)
@@ -313,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             p.add_argument("--refiners", required=True, help="comma-separated, e.g. none,oracle")
         p.add_argument("--scenes", type=int, default=10)
-        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--seed", type=seed_value, default=0)
         p.add_argument("--out", required=True)
         p.add_argument("--workers", type=int, default=1)
         p.add_argument("--backend", default="local", help="local (process pool) or ray (pip install -e '.[ray]')")
@@ -325,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job on defaults: a short refiner comparison and its report")
     p.add_argument("--scenario", default="sparse")
     p.add_argument("--scenes", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", default="out/demo")
     p.set_defaults(func=cmd_demo)
@@ -349,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sweep", nargs="*", default=None, help="bench refine: atoms=1,2,4,6,8 width=32,48,64,80")
     p.add_argument("--picks", type=int, default=10, help="bench pick: picks to time")
     p.add_argument("--refiner", default="oracle", help="bench pick: refiner")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
     return ap

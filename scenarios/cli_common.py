@@ -13,3 +13,16 @@ def progress_bar(total: int, unit: str):
     from tqdm import tqdm
 
     return tqdm(total=total, unit=unit, disable=not sys.stderr.isatty())
+
+
+def seed_value(text: str) -> int:
+    """An argparse type: a seed is a non-negative integer (numpy's seed sequences take no other)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"a seed is a non-negative integer, not {text!r}")
+    return value

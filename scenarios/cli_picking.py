@@ -42,7 +42,7 @@ def cmd_pick(args) -> int:
     record = pick_scene(s, args.seed, refiner, args.tool, args.max_picks, on_pick, keep_images=out is not None)
     picks = record["picks"]
     ok = sum(p["success"] for p in picks)
-    print(f"{s.name} seed {args.seed} refiner {args.refiner}: {ok}/{len(picks)} picks succeeded, "
+    print(f"{s.name} seed {args.seed} refiner {refiner.name}: {ok}/{len(picks)} picks succeeded, "
           f"{record['shakes']} bin shakes, {time.perf_counter() - t0:.0f} s")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

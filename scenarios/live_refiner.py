@@ -24,10 +24,12 @@ class LiveRefiner:
 
     def __init__(self, name: str, checkpoint: Path | None = None):
         self.name, self.net, self.fn = name, None, None
-        if name not in ("none", "oracle"):
+        if name not in ("none", "oracle") or checkpoint is not None:
             from scenarios.refiner_jobs import dataset_refiner
 
             self.fn, self.net, self.meta = dataset_refiner(name, checkpoint)
+            if name == "checkpoint":  # the checkpoint's own network, named as it was trained
+                self.name = self.meta["provenance"].get("refiner", Path(checkpoint).stem)
 
     def refine(self, obs, T0_cam: np.ndarray, models: list, T_gt_cam: np.ndarray, scores: np.ndarray,
                segments=None) -> tuple[np.ndarray, np.ndarray, float]:
@@ -45,9 +47,13 @@ class LiveRefiner:
         return T, conf, time.perf_counter() - t0
 
 
-def pick_refiner(name: str, checkpoint: Path | None = None) -> LiveRefiner:
-    """The refiner registered as ``name`` for pick sessions; UnknownRefiner lists the valid names."""
-    if name not in PICK_REFINERS:
+def pick_refiner(name: str | None, checkpoint: Path | None = None) -> LiveRefiner:
+    """The refiner registered as ``name`` for pick sessions (None: the network of ``checkpoint``, or
+    ``none`` without one); UnknownRefiner lists the valid names, CheckpointError refuses a
+    checkpoint for a refiner without weights."""
+    if name is None:
+        name = "checkpoint" if checkpoint is not None else "none"
+    elif name not in PICK_REFINERS:
         raise UnknownRefiner(name, PICK_REFINERS)
     return LiveRefiner(name, checkpoint)
 

@@ -87,9 +87,12 @@ def dataset_refiner(name: str, checkpoint: Path | None = None, passes: int = DEF
     learned refiner from ``checkpoint`` or its shipped weights, or one of those followed by ICP
     (``NAME+icp``; the network is then NAME's). Used for datasets and, through
     :class:`scenarios.live_refiner.LiveRefiner`, for pick sessions."""
-    from refiner.checkpoint import load_named
+    from refiner.checkpoint import CheckpointError, load_named
     from refiner.registry import ICP_POLISH, LEARNED, POLISHED, UnknownRefiner, learned_base
 
+    if checkpoint is not None and name in ("none", "icp", "oracle"):
+        raise CheckpointError(f"checkpoint {checkpoint}: the refiner '{name}' has no weights to load; give a learned "
+                              "refiner (NAME or NAME+icp), or no refiner name to use the checkpoint's own network")
     if name == "none":
         return none_refiner, None, {"sha256": None}
     if name == "icp":

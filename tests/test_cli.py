@@ -59,3 +59,25 @@ def test_bench_pick_times_a_pick_by_stage_and_execute_phase():
     (tool, phases), = out["execute_phase_s_median"].items()  # one pick, one tool
     assert tool in ("suction", "jaw") and phases["grasp"] > 0
     assert sum(phases.values()) <= stages["execute"] + 1e-6  # the phases are parts of the stage
+
+
+def test_a_negative_seed_and_zero_epochs_are_refused_by_name(tmp_path):
+    r = run("pick", "sparse", "--seed", "-1")
+    assert r.returncode == 2 and "a seed is a non-negative integer, not '-1'" in r.stderr and "Traceback" not in r.stderr
+    r = run("train", "--refiner", "mlp", "--data", str(tmp_path), "--epochs", "0", "--out", str(tmp_path / "x.pt"))
+    assert r.returncode == 2 and "--epochs must be at least 1" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_pick_checkpoint_runs_its_own_network_and_is_refused_for_a_refiner_without_weights(tmp_path):
+    from refiner.checkpoint import CheckpointError, save_checkpoint
+    from refiner.networks import NetConfig, RefinerNet
+    from scenarios.live_refiner import pick_refiner
+
+    path = tmp_path / "mine.pt"
+    save_checkpoint(path, RefinerNet(NetConfig(kind="mlp")), {"refiner": "mlp"})
+    own = pick_refiner(None, path)
+    assert own.name == "mlp" and own.net is not None and own.net.cfg.kind == "mlp"
+    assert pick_refiner(None).name == "none" and pick_refiner(None).net is None
+    for name in ("none", "oracle", "icp"):
+        with pytest.raises(CheckpointError, match="has no weights to load"):
+            pick_refiner(name, path)
