@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from scenarios.cli_common import UsageError, seed_value
+from scenarios.cli_common import UsageError, count_value, seed_value
 from scenarios.cli_common import progress_bar as _progress
 from scenarios.cli_picking import cmd_compare, cmd_demo, cmd_export, cmd_pick, cmd_report, cmd_run
 from scenarios.memory_allocator import keep_freed_blocks
@@ -303,7 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "NAME+icp (default: none, or the network of --checkpoint)")
     p.add_argument("--checkpoint", default=None, help="weights for a learned refiner (default: the shipped ones)")
     p.add_argument("--tool", default="auto", help="suction, jaw or auto")
-    p.add_argument("--max-picks", type=int, default=None)
+    p.add_argument("--max-picks", type=count_value, default=None)
     p.add_argument("--out", default=None, help="folder for pick_record.json and pick images")
     p.set_defaults(func=cmd_pick)
 
@@ -322,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--backend", default="local", help="local (process pool) or ray (pip install -e '.[ray]')")
         p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: start a local one)")
         p.add_argument("--tool", default="auto")
-        p.add_argument("--max-picks", type=int, default=None, help="per scene")
+        p.add_argument("--max-picks", type=count_value, default=None, help="per scene")
         p.set_defaults(func=cmd_run if name == "run" else cmd_compare)
 
     p = sub.add_parser("demo", help="the main job on defaults: a short refiner comparison and its report")
@@ -346,11 +346,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("what", choices=["scene", "pick", "refine"])
     p.add_argument("dataset", nargs="?", default=None, help="bench refine: a BOP dataset with proposals")
     p.add_argument("--scenario", default="dense")
-    p.add_argument("--repeats", type=int, default=None, help="repeated runs (default: scene 3, refine 10)")
+    p.add_argument("--repeats", type=count_value, default=None, help="repeated runs (default: scene 3, refine 10)")
     p.add_argument("--proposals", default="detector", help="bench refine: SOURCE of DATASET/proposals/SOURCE.csv")
     p.add_argument("--refiners", default="none,icp,mlp,transformer,waveletkan", help="bench refine: names")
     p.add_argument("--sweep", nargs="*", default=None, help="bench refine: atoms=1,2,4,6,8 width=32,48,64,80")
-    p.add_argument("--picks", type=int, default=10, help="bench pick: picks to time")
+    p.add_argument("--picks", type=count_value, default=10, help="bench pick: picks to time")
     p.add_argument("--refiner", default="oracle", help="bench pick: refiner")
     p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--json", action="store_true")

@@ -26,3 +26,16 @@ def seed_value(text: str) -> int:
 
         raise argparse.ArgumentTypeError(f"a seed is a non-negative integer, not {text!r}")
     return value
+
+
+def count_value(text: str) -> int:
+    """An argparse type for counts (picks, repeats): a positive integer."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        import argparse
+
+        raise argparse.ArgumentTypeError(f"a count is a positive integer, not {text!r}")
+    return value

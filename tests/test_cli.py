@@ -61,9 +61,12 @@ def test_bench_pick_times_a_pick_by_stage_and_execute_phase():
     assert sum(phases.values()) <= stages["execute"] + 1e-6  # the phases are parts of the stage
 
 
-def test_a_negative_seed_and_zero_epochs_are_refused_by_name(tmp_path):
+def test_a_negative_seed_zero_counts_and_zero_epochs_are_refused_by_name(tmp_path):
     r = run("pick", "sparse", "--seed", "-1")
     assert r.returncode == 2 and "a seed is a non-negative integer, not '-1'" in r.stderr and "Traceback" not in r.stderr
+    for args in (("pick", "sparse", "--max-picks", "-1"), ("bench", "pick", "--picks", "0"), ("bench", "scene", "--repeats", "0")):
+        r = run(*args)
+        assert r.returncode == 2 and "a count is a positive integer" in r.stderr and "Traceback" not in r.stderr
     r = run("train", "--refiner", "mlp", "--data", str(tmp_path), "--epochs", "0", "--out", str(tmp_path / "x.pt"))
     assert r.returncode == 2 and "--epochs must be at least 1" in r.stderr and "Traceback" not in r.stderr
 
