@@ -5,8 +5,12 @@ compound of convex hulls, keeping every concavity); files are cached by the mode
 """
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 
 import numpy as np
+import pybullet
 import trimesh
 
 from cell.cache import cache_dir, write_text_atomic
@@ -26,24 +30,36 @@ def write_pieces_obj(pieces, path) -> None:
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
-def part_files(model: PartModel) -> tuple[str, str]:
-    """(collision OBJ, visual OBJ) paths for a model, written on first use."""
+def part_files(model: PartModel, rewrite: bool = False) -> tuple[str, str]:
+    """(collision OBJ, visual OBJ) paths for a model, written on first use (again with ``rewrite``)."""
     d = cache_dir("parts", f"{model.name}-{model.content_hash}")
     col, vis = d / "collision.obj", d / "visual.obj"
-    if not col.exists():
+    if rewrite or not col.exists():
         write_pieces_obj(model.pieces, col)
-    if not vis.exists():
+    if rewrite or not vis.exists():
         write_text_atomic(vis, trimesh.exchange.obj.export_obj(model.mesh, include_normals=False,
                                                           include_color=False, include_texture=False))
     return str(col), str(vis)
 
 
+def _shapes(p, model: PartModel, col_file: str, vis_file: str) -> tuple[int, int]:
+    """(collision shape, visual shape) ids from the model's cached OBJ files."""
+    return (p.createCollisionShape(p.GEOM_MESH, fileName=col_file),
+            p.createVisualShape(p.GEOM_MESH, fileName=vis_file, rgbaColor=list(model.rgba)))
+
+
 def spawn_part(world: World, model: PartModel, T_world_part: np.ndarray) -> int:
     """Create a dynamic body for ``model`` at ``T_world_part`` (model frame = centre of mass); its id."""
     p = world.p
-    col_file, vis_file = part_files(model)
-    col = p.createCollisionShape(p.GEOM_MESH, fileName=col_file)
-    vis = p.createVisualShape(p.GEOM_MESH, fileName=vis_file, rgbaColor=list(model.rgba))
+    try:
+        col, vis = _shapes(p, model, *part_files(model))
+    except pybullet.error:  # a damaged cache file (edited, or left by another version): write both again
+        files = part_files(model, rewrite=True)
+        # PyBullet remembers a failed load by file name for the rest of the client's life, so this
+        # client reads fresh copies under new names
+        with tempfile.TemporaryDirectory(dir=os.path.dirname(files[0])) as tmp:
+            copies = [shutil.copy(f, os.path.join(tmp, os.path.basename(f))) for f in files]
+            col, vis = _shapes(p, model, *copies)
     pos, quat = pos_quat_from_T(T_world_part)
     # PyBullet reports and sets a base's pose as that of its inertial frame, so the inertial frame
     # is kept equal to the model frame (origin at the centre of mass, identity rotation); the

@@ -64,3 +64,22 @@ def test_contact_bodies_lists_what_touches_a_body_from_one_query(world):
     assert contact_bodies(world, floor) == set(box)
     assert contact_bodies(world, box[0]) == {floor} == contact_bodies(world, box[1])
     assert all(bool(p.getContactPoints(floor, b)) for b in box)
+
+
+def test_a_damaged_cached_part_file_is_written_again_and_the_part_spawns(tmp_path, monkeypatch):
+    from cell.part_body import part_files, spawn_part
+    from cell.part_catalog import get_part
+
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path))
+    model = get_part("stepped_block")
+    col, vis = part_files(model)
+    good = open(col).read()
+    with World() as w:
+        a = spawn_part(w, model, np.eye(4))
+        open(col, "w").write("garbage\n")  # the same client has loaded the good file before
+        b = spawn_part(w, model, np.eye(4))
+    with World() as w:  # a fresh client meets the damaged file first
+        open(col, "w").write("garbage\n")
+        c = spawn_part(w, model, np.eye(4))
+        assert w.p.getNumBodies() == 1 and c >= 0
+    assert a >= 0 and b >= 0 and open(col).read() == good
