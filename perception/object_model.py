@@ -59,20 +59,46 @@ def from_part(obj_id: int, part, n_points: int = 1500) -> ObjectModel:
                        part.symmetries_continuous[0] if part.symmetries_continuous else None, part.held_out)
 
 
-def load_bop_models(dataset: Path, n_points: int = 1500) -> dict[int, ObjectModel]:
-    """ObjectModels of every object of a BOP dataset, by obj_id (names and families from parts.json)."""
+class ModelFileError(ValueError):
+    """A BOP dataset's model files that are missing or cannot be read; names the file."""
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ModelFileError(f"{path}: not valid JSON ({e})") from None
+
+
+def _read_mesh(path: Path, obj: int):
+    """The triangle mesh of ``path`` (mm), or ModelFileError naming the file."""
     import trimesh
 
+    if not path.is_file():
+        raise ModelFileError(f"{path} is missing (models_info.json lists object {obj})")
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as e:  # trimesh raises many kinds on a damaged file
+        raise ModelFileError(f"{path}: not a readable PLY mesh ({type(e).__name__}: {e})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ModelFileError(f"{path}: holds no triangles")
+    return mesh
+
+
+def load_bop_models(dataset: Path, n_points: int = 1500) -> dict[int, ObjectModel]:
+    """ObjectModels of every object of a BOP dataset, by obj_id (names and families from parts.json)."""
     info_path = dataset / "models" / "models_info.json"
     if not info_path.is_file():
         raise FileNotFoundError(f"{info_path} not found: is {dataset} a BOP dataset (binpick export-bop)?")
-    info = json.loads(info_path.read_text())
+    info = _read_json(info_path)
     parts_path = dataset / "parts.json"
-    parts = {p["obj_id"]: p for p in json.loads(parts_path.read_text())} if parts_path.is_file() else {}
+    parts = {p["obj_id"]: p for p in _read_json(parts_path)} if parts_path.is_file() else {}
     models = {}
     for key, entry in info.items():
         obj = int(key)
-        mesh = trimesh.load(dataset / "models" / f"obj_{obj:06d}.ply", force="mesh")
+        if "diameter" not in entry:
+            raise ModelFileError(f"{info_path}: object {key} has no 'diameter'")
+        mesh = _read_mesh(dataset / "models" / f"obj_{obj:06d}.ply", obj)
         mesh.apply_scale(1e-3)
         disc = []
         for S in entry.get("symmetries_discrete", []):

@@ -369,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except Exception as e:  # user-facing errors from the library layers
         from cell.part_catalog import UnknownPart
+        from perception.object_model import ModelFileError
         from perception.proposals import UnknownSource
         from refiner.checkpoint import CheckpointError
         from refiner.registry import UnknownRefiner
@@ -379,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
         from scenarios.spec import ScenarioError
 
         if isinstance(e, (ScenarioError, UnknownPart, UnknownSource, UnknownRefiner, CheckpointError,
-                          DatasetError, ResultsError, StoreError, BackendError, FileNotFoundError)):
+                          DatasetError, ResultsError, StoreError, BackendError, ModelFileError, FileNotFoundError)):
             print(f"binpick: error: {e}", file=sys.stderr)
             return 2
         raise

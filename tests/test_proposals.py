@@ -284,3 +284,22 @@ def test_icp_with_segments_registers_only_the_segments_points(dataset):
         assert np.allclose(T[b], alone[0]) and np.isclose(conf[b], c[0])
     T_all, _, _ = icp_refiner(obs, T0, ms)
     assert not np.allclose(T, T_all)
+
+
+def test_a_damaged_or_missing_model_file_is_refused_naming_it(dataset, tmp_path, capsys):
+    import shutil
+
+    from perception.object_model import ModelFileError, load_bop_models
+    from scenarios.cli import main
+
+    copy = tmp_path / "ds"
+    shutil.copytree(dataset, copy)
+    ply = sorted((copy / "models").glob("obj_*.ply"))[0]
+    ply.write_text("ply garbage\n")
+    with pytest.raises(ModelFileError, match=f"{ply.name}: not a readable PLY mesh"):
+        load_bop_models(copy)
+    ply.unlink()
+    with pytest.raises(ModelFileError, match=f"{ply.name} is missing"):
+        load_bop_models(copy)
+    assert main(["errors", str(copy), str(copy / "proposals" / "detector.csv")]) == 2
+    assert f"{ply.name} is missing" in capsys.readouterr().err
