@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import shutil
 from pathlib import Path
 
@@ -25,6 +26,7 @@ SAMPLES_VERSION = 5
 points per candidate and the whole-surface points of the ADD-S loss; 4: smoothed observed normals;
 5: crop points outside the candidate's segment down-weighted)."""
 DEFAULT_SCENARIO = "training"
+log = logging.getLogger(__name__)
 
 
 def _key(scenario_file: str, scenes: int, seed: int) -> str:
@@ -72,8 +74,11 @@ def cached_training_set(datasets: list[Path], seed: int, progress=None) -> tuple
     cacheable = len(datasets) == 1 and (first / "DONE").exists()
     path = first / f"samples-seed{seed}-v{SAMPLES_VERSION}.pt"
     if cacheable and path.exists():
-        blob = torch.load(path, weights_only=False)
-        return blob["data"], blob["provenance"]
+        try:
+            blob = torch.load(path, weights_only=False)
+            return blob["data"], blob["provenance"]
+        except Exception as e:  # a damaged cache file (torch raises many kinds): build it again
+            log.warning("%s is not a readable candidate set (%s: %s); building it again", path, type(e).__name__, e)
     data, prov = build_training_set(datasets, seed=seed, progress=progress)
     if cacheable:
         tmp = path.with_suffix(".tmp")

@@ -153,6 +153,12 @@ def test_generated_training_data_is_cached_and_never_holds_held_out_parts(tmp_pa
     assert td.generated_dataset(str(path), 1, 3) == ds
     again, _ = td.cached_training_set([ds], seed=3)
     assert again["T0"].shape == data["T0"].shape
+    monkeypatch.undo()  # a damaged candidate set is built again from the cached scenes, not a crash
+    monkeypatch.setenv("BINPICK_CACHE", str(tmp_path / "cache"))
+    samples = next(ds.glob("samples-*.pt"))
+    samples.write_bytes(samples.read_bytes()[:5000])
+    rebuilt, _ = td.cached_training_set([ds], seed=3)
+    assert torch.equal(rebuilt["T0"], data["T0"]) and td.cached_training_set([ds], seed=3)[0]["T0"].shape == data["T0"].shape
     held = tmp_path / "held.toml"
     held.write_text(SCENARIO.replace('mix = ["seen"]', 'mix = ["held-out"]'))
     with pytest.raises(ScenarioError, match="held-out"):
