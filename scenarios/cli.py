@@ -138,8 +138,6 @@ def cmd_train(args) -> int:
     from scenarios.training_data import cached_training_set, generated_dataset
 
     cfg = net_config(args.refiner)
-    if args.epochs < 1:
-        raise UsageError(f"--epochs must be at least 1, not {args.epochs}")
     t_start = time.perf_counter()
     if args.data:
         datasets = [Path(d) for d in args.data.split(",")]
@@ -183,8 +181,6 @@ def cmd_refine(args) -> int:
     dataset = Path(args.dataset)
     if not args.refiner and not args.checkpoint:
         raise UsageError("give --refiner NAME (none, icp, a learned refiner or NAME+icp) or --checkpoint FILE")
-    if args.passes < 1:
-        raise UsageError(f"--passes must be at least 1, not {args.passes}")
     refine, net, meta = dataset_refiner(args.refiner or "checkpoint", args.checkpoint, args.passes)
     name = args.refiner or meta["provenance"].get("refiner", Path(args.checkpoint).stem)
     src = dataset / "proposals" / f"{args.proposals}.csv"
@@ -278,7 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", type=int, default=150, help="simulated training scenes (cached; default 150)")
     p.add_argument("--scenario", default="training", help="the training scenario (seen parts only)")
     p.add_argument("--data", default=None, help="instead of --scenes: comma-separated BOP dataset folders")
-    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--epochs", type=count_value, default=10)
     p.add_argument("--seed", type=seed_value, default=1000, help="scene generation and training seed")
     p.add_argument("--train-seed", type=seed_value, default=None,
                    help="seed of the initial weights and batch order only (default: --seed); the cached scenes "
@@ -292,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--refiner", default=None, help="none, icp, a learned refiner (shipped weights), or NAME+icp "
                                                         "(ICP from NAME's poses)")
     p.add_argument("--checkpoint", default=None, help="weights for the learned refiner instead of the shipped ones")
-    p.add_argument("--passes", type=int, default=1, help="learned refiners: refinement passes (default 1)")
+    p.add_argument("--passes", type=count_value, default=1, help="learned refiners: refinement passes (default 1)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_refine)
 

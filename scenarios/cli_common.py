@@ -15,27 +15,24 @@ def progress_bar(total: int, unit: str):
     return tqdm(total=total, unit=unit, disable=not sys.stderr.isatty())
 
 
-def seed_value(text: str) -> int:
-    """An argparse type: a seed is a non-negative integer (numpy's seed sequences take no other)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        import argparse
+def int_at_least(minimum: int, rule: str):
+    """An argparse type: an integer of at least ``minimum``; ``rule`` words the refusal."""
 
-        raise argparse.ArgumentTypeError(f"a seed is a non-negative integer, not {text!r}")
-    return value
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            import argparse
+
+            raise argparse.ArgumentTypeError(f"{rule}, not {text!r}")
+        return value
+
+    return parse
 
 
-def count_value(text: str) -> int:
-    """An argparse type for counts (picks, repeats): a positive integer."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        import argparse
-
-        raise argparse.ArgumentTypeError(f"a count is a positive integer, not {text!r}")
-    return value
+seed_value = int_at_least(0, "a seed is a non-negative integer")
+"""Seeds: numpy's seed sequences take no negative ones."""
+count_value = int_at_least(1, "a count is a positive integer")
+"""Counts of picks, repeats, epochs, passes."""

@@ -68,7 +68,8 @@ def test_a_negative_seed_zero_counts_and_zero_epochs_are_refused_by_name(tmp_pat
         r = run(*args)
         assert r.returncode == 2 and "a count is a positive integer" in r.stderr and "Traceback" not in r.stderr
     r = run("train", "--refiner", "mlp", "--data", str(tmp_path), "--epochs", "0", "--out", str(tmp_path / "x.pt"))
-    assert r.returncode == 2 and "--epochs must be at least 1" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "argument --epochs: a count is a positive integer, not '0'" in r.stderr
+    assert "Traceback" not in r.stderr
 
 
 def test_a_pick_checkpoint_runs_its_own_network_and_is_refused_for_a_refiner_without_weights(tmp_path):

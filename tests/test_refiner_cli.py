@@ -92,7 +92,7 @@ def test_bad_refiner_and_checkpoint_exit_2(dataset, tmp_path):
     r = cli("refine", dataset, "--proposals", "detectr", "--refiner", "none")  # a typo: the sources there are listed
     assert r.returncode == 2 and "detectr.csv: no such results file" in r.stderr and "perturbed" in r.stderr
     r = cli("refine", dataset, "--proposals", "perturbed", "--refiner", "waveletkan", "--passes", "0")
-    assert r.returncode == 2 and "--passes must be at least 1" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "argument --passes: a count is a positive integer" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_icp_baseline_refines_perturbed_proposals(dataset):
