@@ -22,17 +22,24 @@ UNITS_TO_M = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "in": 0.0254}
 SUFFIXES = (".stl", ".obj", ".ply")
 
 
+def read_triangle_mesh(path: Path) -> trimesh.Trimesh:
+    """The triangles of a mesh file, in the file's units; ValueError naming the file when it cannot
+    be read or holds none."""
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as e:  # trimesh raises many kinds on a damaged file
+        raise ValueError(f"{path}: cannot read mesh: {type(e).__name__}: {e}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"{path}: no triangles in the file")
+    return mesh
+
+
 def _load_mesh(path: Path, units: str) -> trimesh.Trimesh:
     if path.suffix.lower() not in SUFFIXES:
         raise ValueError(f"{path}: unsupported mesh format {path.suffix!r}; use one of {', '.join(SUFFIXES)}")
     if units not in UNITS_TO_M:
         raise ValueError(f"unknown units {units!r}; use one of {', '.join(UNITS_TO_M)}")
-    try:
-        mesh = trimesh.load(path, force="mesh")
-    except Exception as e:
-        raise ValueError(f"{path}: cannot read mesh: {e}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ValueError(f"{path}: no triangles in the file")
+    mesh = read_triangle_mesh(path)
     mesh.apply_scale(UNITS_TO_M[units])
     if not mesh.is_watertight:
         trimesh.repair.fill_holes(mesh)

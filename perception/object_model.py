@@ -72,17 +72,14 @@ def _read_json(path: Path):
 
 def _read_mesh(path: Path, obj: int):
     """The triangle mesh of ``path`` (mm), or ModelFileError naming the file."""
-    import trimesh
+    from cell.mesh_import import read_triangle_mesh
 
     if not path.is_file():
         raise ModelFileError(f"{path} is missing (models_info.json lists object {obj})")
     try:
-        mesh = trimesh.load(path, force="mesh")
-    except Exception as e:  # trimesh raises many kinds on a damaged file
-        raise ModelFileError(f"{path}: not a readable PLY mesh ({type(e).__name__}: {e})") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ModelFileError(f"{path}: holds no triangles")
-    return mesh
+        return read_triangle_mesh(path)
+    except ValueError as e:
+        raise ModelFileError(f"{path}: not a readable PLY mesh ({str(e).removeprefix(f'{path}: ')})") from None
 
 
 def load_bop_models(dataset: Path, n_points: int = 1500) -> dict[int, ObjectModel]:

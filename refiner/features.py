@@ -52,7 +52,7 @@ class CandidateInputs:
     rgb: torch.Tensor
     """(B, K, 3) colour in [0, 1]."""
     model_points: torch.Tensor
-    """(B, Q, 3) model surface points, those facing the camera first (:func:`refiner.inputs.seen_model_points`)."""
+    """(B, Q, 3) model surface points, those facing the camera first (:func:`refiner.inputs.seen_model_points_batch`)."""
     model_normals: torch.Tensor
     """(B, Q, 3)."""
     radius_m: torch.Tensor

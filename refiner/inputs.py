@@ -84,17 +84,11 @@ def even_subset(index: np.ndarray, n: int) -> np.ndarray:
     return index if len(index) <= n else index[np.linspace(0, len(index) - 1, n).astype(int)]
 
 
-def seen_model_points(m, camera_local: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
-    """(q points (q, 3), their normals (q, 3)) of model ``m`` for a camera at ``camera_local`` (3,),
-    part frame: evenly among the surface samples facing it, filled up with the others when fewer face it."""
-    points, normals = seen_model_points_batch([m], np.asarray(camera_local)[None], q)
-    return points[0], normals[0]
-
-
 def seen_model_points_batch(models: list, camera_local: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
-    """(points (B, q, 3), normals (B, q, 3)): :func:`seen_model_points` of each of ``models`` (B) for
-    its camera ``camera_local`` (B, 3), the facing test done once for all candidates of a part
-    (fewer than q per candidate when a model has fewer surface samples)."""
+    """(points (B, q, 3), normals (B, q, 3)) of each of ``models`` (B) for its camera
+    ``camera_local`` (B, 3), part frame: evenly among the surface samples facing it, filled up with
+    the others when fewer face it (fewer than q when a model has fewer samples); the facing test
+    runs once for all candidates of a part."""
     sel: list = [None] * len(models)
     groups: dict[int, list[int]] = {}
     for b, m in enumerate(models):

@@ -176,13 +176,13 @@ def cmd_refine(args) -> int:
     from perception.object_model import load_bop_models
     from scenarios.bop_results import read_results, write_results
     from scenarios.proposal_segments import read_segments
-    from scenarios.refiner_jobs import dataset_refiner, refine_results
+    from scenarios.refiner_jobs import checkpoint_refiner_name, dataset_refiner, refine_results
 
     dataset = Path(args.dataset)
     if not args.refiner and not args.checkpoint:
         raise UsageError("give --refiner NAME (none, icp, a learned refiner or NAME+icp) or --checkpoint FILE")
     refine, net, meta = dataset_refiner(args.refiner or "checkpoint", args.checkpoint, args.passes)
-    name = args.refiner or meta["provenance"].get("refiner", Path(args.checkpoint).stem)
+    name = args.refiner or checkpoint_refiner_name(meta, args.checkpoint)
     src = dataset / "proposals" / f"{args.proposals}.csv"
     models = load_bop_models(dataset)
     estimates = read_results(src, models.keys())

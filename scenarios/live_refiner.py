@@ -25,11 +25,11 @@ class LiveRefiner:
     def __init__(self, name: str, checkpoint: Path | None = None):
         self.name, self.net, self.fn = name, None, None
         if name not in ("none", "oracle") or checkpoint is not None:
-            from scenarios.refiner_jobs import dataset_refiner
+            from scenarios.refiner_jobs import checkpoint_refiner_name, dataset_refiner
 
             self.fn, self.net, self.meta = dataset_refiner(name, checkpoint)
-            if name == "checkpoint":  # the checkpoint's own network, named as it was trained
-                self.name = self.meta["provenance"].get("refiner", Path(checkpoint).stem)
+            if name == "checkpoint":  # the checkpoint's own network
+                self.name = checkpoint_refiner_name(self.meta, checkpoint)
 
     def refine(self, obs, T0_cam: np.ndarray, models: list, T_gt_cam: np.ndarray, scores: np.ndarray,
                segments=None) -> tuple[np.ndarray, np.ndarray, float]:

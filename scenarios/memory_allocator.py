@@ -1,12 +1,12 @@
 """Keeping freed large blocks in the process: glibc's malloc tuned for many same-sized temporaries.
 
 A refinement pass allocates several (B, K, Q) float tensors (8 MB each at 64 candidates) and frees
-them again; the detector and the planner do the same with numpy arrays of a few MB. glibc serves
-blocks above its mmap threshold (128 kB at first, raised only as such blocks are freed) with fresh
-mmap calls and returns the top of the heap to the system beyond its trim threshold, so the same
-8 MB are page-faulted in again at every pass. Raising both thresholds keeps those blocks in the
-heap for reuse. The values change no result, only where memory comes from; the README's latency
-table measures the effect. PyTorch's CPU tuning guide recommends a caching allocator (jemalloc or
+them again. glibc serves blocks above its mmap threshold (128 kB at first, raised only as such
+blocks are freed) with fresh mmap calls and returns the top of the heap to the system beyond its
+trim threshold, so the same 8 MB are page-faulted in again at every pass. Raising both thresholds
+keeps those blocks in the heap for reuse. The values change no result, only where memory comes
+from; the README's "Latency" gives the refiners' times before and after (the pick stages and
+training measured no change). PyTorch's CPU tuning guide recommends a caching allocator (jemalloc or
 tcmalloc through LD_PRELOAD) for the same reason; ``mallopt`` gets the same effect without a
 preload or a new dependency.
 """

@@ -82,6 +82,11 @@ def none_refiner(obs, T0, ms, segments=None):
     return np.array(T0, float), np.ones(len(T0)), np.zeros((len(T0), 2))
 
 
+def checkpoint_refiner_name(meta: dict, checkpoint: Path) -> str:
+    """The name a checkpoint's own network goes by: the refiner it was trained as, else the file's stem."""
+    return meta["provenance"].get("refiner", Path(checkpoint).stem)
+
+
 def dataset_refiner(name: str, checkpoint: Path | None = None, passes: int = DEFAULT_PASSES):
     """(refine function, network or None, metadata) for refiner ``name``: ``none``, ``icp``, a
     learned refiner from ``checkpoint`` or its shipped weights, or one of those followed by ICP

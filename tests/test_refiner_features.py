@@ -153,7 +153,11 @@ def test_crop_with_a_prebuilt_tree_is_the_same_crop():
 def test_model_points_are_taken_from_the_side_that_faces_the_camera():
     from cell.part_catalog import get_part
     from perception.object_model import from_part
-    from refiner.inputs import loss_points, seen_model_points
+    from refiner.inputs import loss_points, seen_model_points_batch
+
+    def seen_model_points(m, cam, q):
+        points, normals = seen_model_points_batch([m], cam[None], q)
+        return points[0], normals[0]
 
     m = from_part(1, get_part("stepped_block"))
     cam = np.array([0.0, 0.0, -0.6])  # the camera above the part's -z side
