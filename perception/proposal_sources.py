@@ -132,23 +132,36 @@ def proposal_rounds(source: str, frame: Frame, models: dict[int, ObjectModel], p
 
 @dataclasses.dataclass(frozen=True)
 class PerturbParams:
-    """Heavy-tailed, anisotropic errors (Student-t, 3 degrees of freedom)."""
+    """Heavy-tailed, anisotropic errors of the ``perturbed`` source (Student-t scales, SI units)."""
 
-    lateral_sigma_m: float = 0.004
+    lateral_sigma_m: float
     """Scale of the error across the viewing ray (camera x, y)."""
-    axial_sigma_m: float = 0.006
+    axial_sigma_m: float
     """Scale of the error along the viewing ray (camera z): depth is the least certain."""
-    rotation_sigma_rad: float = np.radians(4.0)
+    rotation_sigma_rad: float
     """Scale of the rotation error angle, about a random axis through the part."""
-    dof: float = 3.0
+    dof: float
+
+    @classmethod
+    def of(cls, params: DetectorParams) -> "PerturbParams":
+        """The errors set by a detector's ``perturbed_*`` fields (mm and degrees)."""
+        return cls(params.perturbed_lateral_mm / 1000.0, params.perturbed_axial_mm / 1000.0,
+                   np.radians(params.perturbed_rotation_deg), params.perturbed_dof)
+
+    def scaled(self, factor: float) -> "PerturbParams":
+        """The same distribution with every scale times ``factor``."""
+        return PerturbParams(self.lateral_sigma_m * factor, self.axial_sigma_m * factor,
+                             self.rotation_sigma_rad * factor, self.dof)
 
 
 @register_source("perturbed")
 def perturbed(frame: Frame, models: dict[int, ObjectModel], params: DetectorParams, rng: np.random.Generator,
-              perturb: PerturbParams = PerturbParams()) -> list[Proposal]:
-    """Ground truth of every sufficiently visible instance plus a calibrated error, with the segment
-    the detector's segmenter would give that instance (None where it misses it). The segments come
-    from a generator spawned off ``rng``, so the poses are those drawn without them."""
+              perturb: PerturbParams | None = None) -> list[Proposal]:
+    """Ground truth of every sufficiently visible instance plus a calibrated error (``perturb``, by
+    default the one ``params`` sets), with the segment the detector's segmenter would give that
+    instance (None where it misses it). The segments come from a generator spawned off ``rng``, so
+    the poses are those drawn without them."""
+    perturb = PerturbParams.of(params) if perturb is None else perturb
     segment_of = instance_segments(degrade_masks(frame.gt, frame.depth_m, params, rng.spawn(1)[0]))
     out = []
     for k, g in enumerate(frame.gt):

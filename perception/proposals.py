@@ -81,6 +81,14 @@ class DetectorParams:
     max_segments: int = 0
     """Register only this many segments, the largest first (0: all); a picking cell needs the
     most visible parts, and what is not estimated stays in the cloud as an obstacle."""
+    perturbed_lateral_mm: float = 4.0
+    """``perturbed`` source: Student-t scale of the error across the viewing ray (camera x, y), mm."""
+    perturbed_axial_mm: float = 6.0
+    """``perturbed`` source: Student-t scale of the error along the viewing ray (camera z), mm."""
+    perturbed_rotation_deg: float = 4.0
+    """``perturbed`` source: Student-t scale of the rotation angle about a random axis, degrees."""
+    perturbed_dof: float = 3.0
+    """``perturbed`` source: degrees of freedom of the Student-t errors (small: heavy tails)."""
 
 
 SourceFn = Callable[..., list[Proposal]]

@@ -75,9 +75,8 @@ def training_candidates(frame: Frame, models: dict[int, ObjectModel], detector_r
     rng = np.random.default_rng(scene_seed(seed, frame.scene_id * 1000 + frame.im_id))
     T0, Tg, ms, segs = [], [], [], []
     params = dataclasses.replace(params, max_candidates=10_000)
-    base = PerturbParams()
-    near = PerturbParams(base.lateral_sigma_m * NEAR_SCALE, base.axial_sigma_m * NEAR_SCALE,
-                         base.rotation_sigma_rad * NEAR_SCALE, base.dof)
+    base = PerturbParams.of(params)
+    near = base.scaled(NEAR_SCALE)
     for perturb, n in ((base, repeats), (near, near_repeats)):
         for _ in range(n):
             for p in perturbed(frame, models, params, rng, perturb):

@@ -89,13 +89,20 @@ class DetectorSection:
     min_visib_fract: float = _f(0.15, "instances less visible than this are never detected", 0, 1)
     min_points: int = _f(60, "segments with fewer depth points give no proposal", 3, 100000)
     max_candidates: int = _f(64, "most proposals per image", 1, 1024)
+    perturbed_lateral_mm: float = _f(4.0, "'perturbed' source: Student-t scale of the error across the viewing ray",
+                                     0, 50)
+    perturbed_axial_mm: float = _f(6.0, "'perturbed' source: Student-t scale of the error along the viewing ray", 0, 50)
+    perturbed_rotation_deg: float = _f(4.0, "'perturbed' source: Student-t scale of the rotation error about a random "
+                                            "axis", 0, 45)
+    perturbed_dof: float = _f(3.0, "'perturbed' source: Student-t degrees of freedom (small: heavy tails)", 1, 1000)
 
 
 @dataclasses.dataclass(frozen=True)
 class SweepSection:
     parameter: str = _f("", "a numeric scenario key swept by a campaign, e.g. 'parts.fill_ratio' (occupancy), "
                             "'bin.depth_mm', 'sensor.global_dropout', 'detector.min_visib_fract' (visibility), "
-                            "or 'detector.source' (the proposal source)")
+                            "'detector.perturbed_rotation_deg' (the perturbed source's error), or 'detector.source' (the "
+                            "proposal source)")
     values: tuple = _f((), "the levels; each is checked like the key itself")
 
 

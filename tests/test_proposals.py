@@ -237,6 +237,31 @@ def test_perturbed_proposals_carry_their_instances_segment_and_the_same_poses(da
     assert all(np.array_equal(p.T_cam_part, q.T_cam_part) for p, q in zip(bare, props))
 
 
+def test_the_perturbed_error_scales_with_the_detector_settings_on_the_same_draws(dataset):
+    import dataclasses
+
+    from perception.object_model import load_bop_models
+
+    frame = load_frames(scene_dirs(dataset)[0])[0]
+    models = load_bop_models(dataset)
+
+    def errors(**scales):
+        props = get_source("perturbed")(frame, models, dataclasses.replace(DetectorParams(), **scales),
+                                        np.random.default_rng(9))
+        dt = np.array([p.T_cam_part[:3, 3] - frame.gt[p.gt_index].T_cam_part[:3, 3] for p in props])
+        turn = np.array([np.arccos(np.clip((np.trace(frame.gt[p.gt_index].T_cam_part[:3, :3].T @ p.T_cam_part[:3, :3])
+                                            - 1) / 2, -1, 1)) for p in props])
+        return dt, turn
+
+    dt, turn = errors()
+    assert np.median(np.linalg.norm(dt, axis=1)) > 0.002 and np.median(np.degrees(turn)) > 0.5
+    dt2, turn2 = errors(perturbed_lateral_mm=8.0, perturbed_axial_mm=12.0, perturbed_rotation_deg=2.0)
+    small = turn < np.radians(60)  # far from the half turn, where the angle of a doubled rotation folds back
+    assert np.allclose(dt2, 2 * dt) and np.allclose(turn2[small], turn[small] / 2)
+    dt0, turn0 = errors(perturbed_lateral_mm=0.0, perturbed_axial_mm=0.0, perturbed_rotation_deg=0.0)
+    assert np.abs(dt0).max() < 1e-12 and turn0.max() < 1e-6
+
+
 def test_proposal_segments_are_written_beside_the_csv_and_must_belong_to_it(dataset):
     from perception.object_model import load_bop_models
     from scenarios.bop_results import read_results

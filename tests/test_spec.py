@@ -28,6 +28,7 @@ def test_bundled_scenarios_are_valid():
     ('[parts]\ncount = 3\nfill_ratio = 0.5\n', ["exactly one", "count", "fill_ratio"]),
     (GOOD + "[sensor]\nglobal_dropout = 0.9\n", ["sensor.global_dropout", "0.9", "0 to 0.6"]),
     (GOOD + "[sensor]\nclean = 1\n", ["sensor.clean", "true or false"]),
+    (GOOD + "[detector]\nperturbed_rotation_deg = 60\n", ["detector.perturbed_rotation_deg", "60", "0 to 45"]),
     ("[bin\n", ["not valid TOML"]),
 ])
 def test_malformed_scenarios_name_file_key_value_and_allowed(text, words):
@@ -84,3 +85,17 @@ def test_sweep_levels_and_bad_sweeps():
         with pytest.raises(ScenarioError) as e:
             parse_scenario(text + "\n[sweep]\n" + sweep, "swept.toml")
         assert all(w in str(e.value) for w in words), str(e.value)
+
+
+def test_the_perturbed_sources_error_is_a_sweepable_scenario_key_that_reaches_the_proposals():
+    from scenarios.bop_read import stored_detector_params
+    from scenarios.scene import detector_params
+
+    s = parse_scenario(GOOD + '[detector]\nsource = "perturbed"\nperturbed_rotation_deg = 8\n'
+                       '[sweep]\nparameter = "detector.perturbed_lateral_mm"\nvalues = [1, 10]\n', "s.toml")
+    levels = [detector_params(lv) for _, lv in s.sweep_levels()]
+    assert [(p.perturbed_lateral_mm, p.perturbed_rotation_deg) for p in levels] == [(1.0, 8.0), (10.0, 8.0)]
+    assert detector_params(load_scenario("dense")).perturbed_axial_mm == 6.0
+    # an exported scene keeps them (scene_meta's 'detector'), so 'binpick propose' draws the same errors
+    stored = stored_detector_params({"detector": {"source": "perturbed", "perturbed_rotation_deg": 8.0}})
+    assert stored.perturbed_rotation_deg == 8.0 and stored.perturbed_lateral_mm == 4.0
