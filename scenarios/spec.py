@@ -80,7 +80,7 @@ PROPOSAL_SOURCES = ("detector", "template", "perturbed")
 class DetectorSection:
     source: str = _f("detector", "where the pick cell's coarse poses come from: 'detector' (segment + "
                                  "registration), 'template' (segment + template views) or 'perturbed' (ground "
-                                 "truth + the paper-like calibrated error)", choices=PROPOSAL_SOURCES)
+                                 "truth + a heavy-tailed error, the detector.perturbed_* keys)", choices=PROPOSAL_SOURCES)
     erosion_px: int = _f(2, "largest boundary erosion of a detected mask", 0, 20)
     leak_prob: float = _f(0.25, "chance a mask leaks into a touching neighbour or the bin", 0, 1)
     leak_px: int = _f(7, "reach of a leak beyond the mask boundary", 1, 60)
