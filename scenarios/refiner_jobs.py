@@ -9,14 +9,15 @@ import numpy as np
 from perception.object_model import load_bop_models
 from refiner.inference import DEFAULT_PASSES, applied_correction, refine_scene
 from refiner.training import concat_samples, make_samples
-from scenarios.bop_read import load_frames, scene_dirs
+from scenarios.bop_read import load_frames, scene_dirs, scene_meta, stored_detector_params
 from scenarios.bop_results import Estimate, read_results
 from scenarios.proposal_segments import read_segments
 from scenarios.refine_data import scene_observation, training_candidates
 
 
 def build_training_set(datasets: list[Path], seed: int = 0, scenes: slice = slice(None), progress=None) -> tuple[dict, dict]:
-    """(samples, provenance) from the scenes of BOP datasets (perturbed + detector refinement cases)."""
+    """(samples, provenance) from the scenes of BOP datasets (perturbed + detector refinement cases),
+    with each scene's own detector settings (its segmenter's failure rates, the perturbed errors)."""
     parts, prov = [], {"datasets": [], "candidates": 0, "seed": seed}
     for ds in datasets:
         ds = Path(ds)
@@ -26,10 +27,11 @@ def build_training_set(datasets: list[Path], seed: int = 0, scenes: slice = slic
         det_masks = read_segments(det_csv, det) if det_csv.exists() else None
         dirs = scene_dirs(ds)[scenes]
         for d in dirs:
+            params = stored_detector_params(scene_meta(d))  # the scene's segmenter rates and perturbed errors
             for frame in load_frames(d):
                 index = [i for i, e in enumerate(det) if e.scene_id == frame.scene_id and e.im_id == frame.im_id]
                 masks = None if det_masks is None else [det_masks[i] for i in index]
-                T0, Tg, ms, segs = training_candidates(frame, models, [det[i] for i in index], seed,
+                T0, Tg, ms, segs = training_candidates(frame, models, [det[i] for i in index], seed, params,
                                                        detector_masks=masks)
                 if len(ms):
                     parts.append(make_samples(scene_observation(d, frame), T0, Tg, ms, seed=frame.scene_id,

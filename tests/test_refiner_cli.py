@@ -195,3 +195,25 @@ def test_a_learned_refiner_followed_by_icp_is_icp_from_its_poses(dataset):
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["matched"] == len(read_results(dataset / "proposals" / "perturbed.csv", models.keys()))
     assert (dataset / "refined" / "waveletkan-compact+icp-perturbed.csv").exists()
+
+
+def test_training_candidates_follow_the_perturbed_errors_their_scene_was_exported_with(dataset, tmp_path):
+    import shutil
+
+    from scenarios.refiner_jobs import build_training_set
+
+    def rotation_errors_deg(ds):
+        data, _ = build_training_set([ds], seed=3)
+        R0, Rg = data["T0"][:, :3, :3].double(), data["T_gt"][:, :3, :3].double()
+        cos = ((torch.einsum("bij,bij->b", R0, Rg) - 1) / 2).clamp(-1, 1)
+        return np.degrees(torch.arccos(cos).numpy())
+
+    wide = tmp_path / "wide"
+    shutil.copytree(dataset, wide)
+    meta_path = wide / "test" / "000000" / "scene_meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["detector"]["perturbed_rotation_deg"] = 12.0
+    meta_path.write_text(json.dumps(meta))
+    base, scaled = rotation_errors_deg(dataset), rotation_errors_deg(wide)
+    assert len(base) == len(scaled) > 20
+    assert np.median(scaled) > 2.5 * np.median(base)  # the same draws, three times the scale
