@@ -157,7 +157,7 @@ def build_report(out_dir: Path) -> Path:
             lv = s["success_by_sweep_level"]
             param = (config.get("sweep") or "sweep level")
             figures.append(bar_chart(rep / f"sweep_{r}.png", [f"{param} = {x['value']:g}" if isinstance(x["value"], float) else f"{param} = {x['value']}" for x in lv],
-                                     [100 * x["pick_success"] for x in lv], f"{r}: pick success (%) by level, 95 % CI",
+                                     [100 * x["pick_success"] for x in lv], f"{r}: pick success (%) by {param}, 95 % CI",
                                      "{:.0f} %", [100 * x["pick_success_ci95"][0] for x in lv],
                                      [100 * x["pick_success_ci95"][1] for x in lv]))
         recall = s["executable_pose_recall_by_family"]
