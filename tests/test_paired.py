@@ -69,4 +69,3 @@ def test_the_text_table_lists_each_pair_once_leader_first_most_significant_first
     assert float(first[5]) == round(2 / 2 ** 8, 3) and first[-1] == "*"  # Holm: 3 x 0.0078 < 0.05
     assert any(line.split()[:4] == ["c", "vs", "b", "4-0-4"] for line in lines[1:])
     assert any(line.split()[:4] == ["a", "vs", "c", "4-0-4"] for line in lines[1:])
-
