@@ -24,6 +24,12 @@ log = logging.getLogger("binpick")
 def cmd_scenarios(args) -> int:
     from scenarios.spec import load_scenario, scenario_files
 
+    if args.action == "keys":
+        from scenarios.spec import scenario_keys, toml_value
+
+        for key, default, allowed, doc in scenario_keys():
+            print(f"{key:38s} {toml_value(default):14s} {allowed:20s} {doc}")
+        return 0
     if args.action == "check":
         if not args.file:
             raise UsageError("binpick scenarios check needs a FILE")
@@ -233,8 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub = ap.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("scenarios", help="list the bundled scenarios, or check a scenario file")
-    p.add_argument("action", nargs="?", choices=["list", "check"], default="list")
+    p = sub.add_parser("scenarios", help="list the bundled scenarios, check a scenario file, or list the keys")
+    p.add_argument("action", nargs="?", choices=["list", "check", "keys"], default="list")
     p.add_argument("file", nargs="?", help="scenario file for 'check'")
     p.set_defaults(func=cmd_scenarios)
 

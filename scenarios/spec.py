@@ -8,6 +8,7 @@ converts to metres and radians.
 from __future__ import annotations
 
 import dataclasses
+import json
 import tomllib
 import typing
 from pathlib import Path
@@ -196,6 +197,34 @@ def _build(cls, table: dict, where: str, prefix: str):
         else:
             kwargs[key] = _check_value(where, full, value, fields[key], ftype)
     return cls(**kwargs)
+
+
+def toml_value(v) -> str:
+    """A default as a scenario file writes it: true / false, quoted strings, [lists], numbers."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (str, tuple)):
+        return json.dumps(list(v) if isinstance(v, tuple) else v)
+    return repr(v)
+
+
+def scenario_keys() -> list[tuple[str, object, str, str]]:
+    """(section.key, default, what is allowed, meaning) of every key a scenario file may set."""
+    out = []
+    hints = typing.get_type_hints(Scenario)
+    for sec in dataclasses.fields(Scenario):
+        if not dataclasses.is_dataclass(hints[sec.name]):
+            if sec.name != "source":
+                out.append((sec.name, sec.default, _type_name(hints[sec.name]), sec.metadata["doc"]))
+            continue
+        sub_hints = typing.get_type_hints(hints[sec.name])
+        for f in dataclasses.fields(hints[sec.name]):
+            lo, hi = f.metadata.get("range", (None, None))
+            choices = f.metadata.get("choices")
+            allowed = (f"one of {', '.join(choices)}" if choices else f"{lo} to {hi}" if lo is not None
+                       else _type_name(sub_hints[f.name]))
+            out.append((f"{sec.name}.{f.name}", f.default, allowed, f.metadata["doc"]))
+    return out
 
 
 def _validate(s: Scenario, where: str) -> None:

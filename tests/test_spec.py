@@ -99,3 +99,21 @@ def test_the_perturbed_sources_error_is_a_sweepable_scenario_key_that_reaches_th
     # an exported scene keeps them (scene_meta's 'detector'), so 'binpick propose' draws the same errors
     stored = stored_detector_params({"detector": {"source": "perturbed", "perturbed_rotation_deg": 8.0}})
     assert stored.perturbed_rotation_deg == 8.0 and stored.perturbed_lateral_mm == 4.0
+
+
+def test_scenarios_keys_lists_every_key_with_its_real_default():
+    from scenarios.spec import scenario_keys, toml_value
+
+    keys = scenario_keys()
+    top = [f"{k} = {toml_value(v)}" for k, v, _, _ in keys if "." not in k]
+    sections: dict[str, list[str]] = {}
+    for k, v, _, _ in keys:
+        if "." in k:
+            sec, name = k.split(".")
+            sections.setdefault(sec, []).append(f"{name} = {toml_value(5 if k == 'parts.count' else v)}")
+    text = "\n".join(top + [f"[{sec}]\n" + "\n".join(lines) for sec, lines in sections.items()]) + "\n"
+    assert parse_scenario(text, "all.toml") == parse_scenario("[parts]\ncount = 5\n", "all.toml")
+    assert {k: a for k, _, a, _ in keys}["detector.perturbed_rotation_deg"] == "0 to 45"
+    r = subprocess.run([sys.executable, "-m", "scenarios.cli", "scenarios", "keys"], capture_output=True, text=True)
+    assert r.returncode == 0 and len(r.stdout.splitlines()) == len(keys)
+    assert any(line.split()[:3] == ["detector.source", '"detector"', "one"] for line in r.stdout.splitlines())
