@@ -14,6 +14,8 @@ import typing
 from pathlib import Path
 
 from cell.part_catalog import PART_NAMES, HELD_OUT
+from perception.proposals import DetectorParams
+from perception.sensor import SensorParams
 
 FILES_DIR = Path(__file__).parent / "files"
 MIX_GROUPS = {"all": list(PART_NAMES), "seen": [n for n in PART_NAMES if n not in HELD_OUT],
@@ -59,19 +61,24 @@ class CameraSection:
 
 @dataclasses.dataclass(frozen=True)
 class SensorSection:
-    clean: bool = _f(False, "turn every sensor effect off")
-    axial_noise_base_mm: float = _f(0.6, "axial noise sigma at 0.4 m", 0, 20)
-    axial_noise_quadratic_mm: float = _f(1.9, "growth of axial sigma per (m - 0.4)^2", 0, 50)
-    lateral_noise_px: float = _f(0.4, "sigma of lateral jitter", 0, 5)
-    dark_noise_factor: float = _f(1.8, "axial noise multiplier on dark material", 1, 10)
-    incidence_dropout_start_deg: float = _f(65.0, "incidence where dropout starts", 0, 90)
-    incidence_dropout_full_deg: float = _f(85.0, "incidence where every pixel drops", 0, 90)
-    specular_dropout: float = _f(0.25, "share of specular pixels lost", 0, 1)
-    flying_pixel_prob: float = _f(0.5, "chance an edge pixel flies", 0, 1)
-    edge_threshold_mm: float = _f(8.0, "depth jump that counts as an edge", 0.5, 200)
-    holes_per_mpx: float = _f(25.0, "random holes per million pixels", 0, 2000)
-    hole_radius_px: float = _f(4.0, "mean hole radius", 0.5, 100)
-    global_dropout: float = _f(0.0, "share of all pixels dropped", 0, 0.6)
+    """The sensor model's keys; names and defaults are :class:`perception.sensor.SensorParams`'."""
+
+    clean: bool = _f(SensorParams.clean, "turn every sensor effect off")
+    axial_noise_base_mm: float = _f(SensorParams.axial_noise_base_mm, "axial noise sigma at 0.4 m", 0, 20)
+    axial_noise_quadratic_mm: float = _f(SensorParams.axial_noise_quadratic_mm,
+                                         "growth of axial sigma per (m - 0.4)^2", 0, 50)
+    lateral_noise_px: float = _f(SensorParams.lateral_noise_px, "sigma of lateral jitter", 0, 5)
+    dark_noise_factor: float = _f(SensorParams.dark_noise_factor, "axial noise multiplier on dark material", 1, 10)
+    incidence_dropout_start_deg: float = _f(SensorParams.incidence_dropout_start_deg,
+                                            "incidence where dropout starts", 0, 90)
+    incidence_dropout_full_deg: float = _f(SensorParams.incidence_dropout_full_deg,
+                                           "incidence where every pixel drops", 0, 90)
+    specular_dropout: float = _f(SensorParams.specular_dropout, "share of specular pixels lost", 0, 1)
+    flying_pixel_prob: float = _f(SensorParams.flying_pixel_prob, "chance an edge pixel flies", 0, 1)
+    edge_threshold_mm: float = _f(SensorParams.edge_threshold_mm, "depth jump that counts as an edge", 0.5, 200)
+    holes_per_mpx: float = _f(SensorParams.holes_per_mpx, "random holes per million pixels", 0, 2000)
+    hole_radius_px: float = _f(SensorParams.hole_radius_px, "mean hole radius", 0.5, 100)
+    global_dropout: float = _f(SensorParams.global_dropout, "share of all pixels dropped", 0, 0.6)
 
 
 PROPOSAL_SOURCES = ("detector", "template", "perturbed")
@@ -79,23 +86,30 @@ PROPOSAL_SOURCES = ("detector", "template", "perturbed")
 
 @dataclasses.dataclass(frozen=True)
 class DetectorSection:
+    """The proposal source and the detector's keys; names and defaults (all but ``source``) are
+    :class:`perception.proposals.DetectorParams`'."""
+
     source: str = _f("detector", "where the pick cell's coarse poses come from: 'detector' (segment + "
                                  "registration), 'template' (segment + template views) or 'perturbed' (ground "
                                  "truth + a heavy-tailed error, the detector.perturbed_* keys)", choices=PROPOSAL_SOURCES)
-    erosion_px: int = _f(2, "largest boundary erosion of a detected mask", 0, 20)
-    leak_prob: float = _f(0.25, "chance a mask leaks into a touching neighbour or the bin", 0, 1)
-    leak_px: int = _f(7, "reach of a leak beyond the mask boundary", 1, 60)
-    merge_prob: float = _f(0.05, "chance an instance is merged with a touching neighbour", 0, 1)
-    miss_prob: float = _f(0.05, "chance a visible instance is missed", 0, 1)
-    min_visib_fract: float = _f(0.15, "instances less visible than this are never detected", 0, 1)
-    min_points: int = _f(60, "segments with fewer depth points give no proposal", 3, 100000)
-    max_candidates: int = _f(64, "most proposals per image", 1, 1024)
-    perturbed_lateral_mm: float = _f(4.0, "'perturbed' source: Student-t scale of the error across the viewing ray",
-                                     0, 50)
-    perturbed_axial_mm: float = _f(6.0, "'perturbed' source: Student-t scale of the error along the viewing ray", 0, 50)
-    perturbed_rotation_deg: float = _f(4.0, "'perturbed' source: Student-t scale of the rotation error about a random "
-                                            "axis", 0, 45)
-    perturbed_dof: float = _f(3.0, "'perturbed' source: Student-t degrees of freedom (small: heavy tails)", 1, 1000)
+    erosion_px: int = _f(DetectorParams.erosion_px, "largest boundary erosion of a detected mask", 0, 20)
+    leak_prob: float = _f(DetectorParams.leak_prob, "chance a mask leaks into a touching neighbour or the bin", 0, 1)
+    leak_px: int = _f(DetectorParams.leak_px, "reach of a leak beyond the mask boundary", 1, 60)
+    merge_prob: float = _f(DetectorParams.merge_prob, "chance an instance is merged with a touching neighbour", 0, 1)
+    miss_prob: float = _f(DetectorParams.miss_prob, "chance a visible instance is missed", 0, 1)
+    min_visib_fract: float = _f(DetectorParams.min_visib_fract, "instances less visible than this are never detected",
+                                0, 1)
+    min_points: int = _f(DetectorParams.min_points, "segments with fewer depth points give no proposal", 3, 100000)
+    max_candidates: int = _f(DetectorParams.max_candidates, "most proposals per image", 1, 1024)
+    perturbed_lateral_mm: float = _f(DetectorParams.perturbed_lateral_mm,
+                                     "'perturbed' source: Student-t scale of the error across the viewing ray", 0, 50)
+    perturbed_axial_mm: float = _f(DetectorParams.perturbed_axial_mm,
+                                   "'perturbed' source: Student-t scale of the error along the viewing ray", 0, 50)
+    perturbed_rotation_deg: float = _f(DetectorParams.perturbed_rotation_deg,
+                                       "'perturbed' source: Student-t scale of the rotation error about a random axis",
+                                       0, 45)
+    perturbed_dof: float = _f(DetectorParams.perturbed_dof,
+                              "'perturbed' source: Student-t degrees of freedom (small: heavy tails)", 1, 1000)
 
 
 @dataclasses.dataclass(frozen=True)
