@@ -1,6 +1,7 @@
 """What every command module of the CLI shares."""
 from __future__ import annotations
 
+import argparse
 import sys
 
 
@@ -24,8 +25,6 @@ def int_at_least(minimum: int, rule: str):
         except ValueError:
             value = minimum - 1
         if value < minimum:
-            import argparse
-
             raise argparse.ArgumentTypeError(f"{rule}, not {text!r}")
         return value
 
