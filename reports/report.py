@@ -120,6 +120,7 @@ def build_report(out_dir: Path) -> Path:
     store = RunStore(out_dir, create=False)
     try:
         config, picks, code = store.config() or {}, store.picks(), store.code_version()
+        scene_codes = store.scene_code_versions()
         refined = store.db.execute("SELECT refiner, te_mm, re_deg, adds_mm, confidence, part FROM candidates WHERE stage='refined' "
                                    "ORDER BY refiner, scene_id, pick_index, key").fetchall()
     finally:
@@ -127,7 +128,8 @@ def build_report(out_dir: Path) -> Path:
     rep = Path(out_dir) / "report"
     rep.mkdir(parents=True, exist_ok=True)
     refiners = sorted({p["refiner"] for p in picks})
-    summary = {"config": config, "code_version": code, "refiners": {}, "paired": paired_comparison(picks)}
+    summary = {"config": config, "code_version": code, "scene_code_versions": scene_codes, "refiners": {},
+               "paired": paired_comparison(picks)}
     figures = []
     for r in refiners:
         s = refiner_summary([p for p in picks if p["refiner"] == r], [x[1:] for x in refined if x[0] == r])
@@ -197,11 +199,16 @@ def _page(summary: dict, refiners: list[str], figures: list[Path]) -> str:
     imgs = "".join(f'<figure><img src="{f.name}" alt="{html.escape(f.stem)}"></figure>' for f in figures)
     paired = _paired_table(summary["paired"], refiners) if len(refiners) > 1 else ""
     cfg = html.escape(json.dumps({**summary["config"], "code_version": summary["code_version"]}, sort_keys=True))
+    versions = summary.get("scene_code_versions", {})
+    mixed = ("<p><strong>The scenes were picked by more than one code version</strong> (the campaign was resumed "
+             "after the code changed), so the refiners' numbers may not be comparable: "
+             + html.escape(", ".join(f"{v}: {n} scenes" for v, n in versions.items())) + ".</p>") if len(versions) > 1 else ""
+
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>binpick campaign report</title>"
             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
             "td,th{border:1px solid #bbb;padding:4px 8px;text-align:right}figure{display:inline-block;margin:8px}"
             "</style></head><body><h1>binpick campaign report</h1>"
-            f"<p><code>{cfg}</code></p><h2>Table 1: refiners compared</h2><table>{head}{rows}</table>"
+            f"<p><code>{cfg}</code></p>{mixed}<h2>Table 1: refiners compared</h2><table>{head}{rows}</table>"
             "<p>te / re / ADD-S over every refined candidate; pick success over every pick attempt (one cause per "
             f"failure, see the README).</p>{paired}<h2>Figures</h2>{imgs}<p>Numbers: summary.json.</p></body></html>")
 

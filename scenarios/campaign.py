@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import multiprocessing
 import statistics
 import time
@@ -20,6 +21,8 @@ from scenarios.memory_allocator import keep_freed_blocks
 from scenarios.run_store import RunStore
 from scenarios.seeds import scene_seed
 from scenarios.spec import Scenario, load_scenario
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,6 +105,9 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int = 1, progress=N
         pick_refiner(name)
     store = RunStore(out_dir, spec.config(s))
     done = store.done()
+    if done and store.code_version() not in (None, store.writer_code_version):
+        log.warning("resuming a campaign that code version %s started, with code version %s: its scenes keep the "
+                    "version that picked them and the report lists both", store.code_version(), store.writer_code_version)
     # scene id = level x scenes + k: every level re-uses the piles' seeds (paired across levels too)
     jobs = [(spec.scenario, r, k, spec.scenes, spec.seed, spec.tool, spec.max_picks)
             for k in range(spec.scenes * len(s.sweep_levels())) for r in spec.refiners if (r, k) not in done]

@@ -2,9 +2,10 @@
 
 WAL journal, one transaction per scene (the scene row, its picks and its candidates together), so
 a campaign killed at any moment keeps every finished scene and none half-written; running the same
-command again skips the finished scenes. The campaign's config and the code version (a content hash
-of the sources and weights, :mod:`scenarios.code_version`) are stored once; a different config on an
-existing store is refused. Reports read only this file.
+command again skips the finished scenes. The campaign's config and the code version that started it
+(a content hash of the sources and weights, :mod:`scenarios.code_version`) are stored once, and every
+scene row keeps the code version that picked it, so a campaign resumed after the code changed says
+so in its report; a different config on an existing store is refused. Reports read only this file.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ SCHEMA = """
 CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS scenes (
     refiner TEXT NOT NULL, scene_id INTEGER NOT NULL, seed INTEGER NOT NULL, parts INTEGER NOT NULL,
-    occupancy REAL NOT NULL, picks INTEGER NOT NULL, seconds REAL NOT NULL, sweep_value REAL,
+    occupancy REAL NOT NULL, picks INTEGER NOT NULL, seconds REAL NOT NULL, sweep_value REAL, code_version TEXT,
     PRIMARY KEY (refiner, scene_id));
 CREATE TABLE IF NOT EXISTS picks (
     refiner TEXT NOT NULL, scene_id INTEGER NOT NULL, pick_index INTEGER NOT NULL,
@@ -52,6 +53,8 @@ class RunStore:
         if not self.path.exists() and not create:
             raise StoreError(f"no run store at {self.path}; run 'binpick run' or 'binpick compare' with --out {out_dir}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.writer_code_version = code_version()
+        """The code version this process runs (read once, when the campaign starts or resumes)."""
         try:
             self.db = sqlite3.connect(self.path)
             self.db.execute("PRAGMA journal_mode=WAL")
@@ -65,12 +68,15 @@ class RunStore:
             raise StoreError(f"{self.path} is empty")
         with self.db:
             self.db.executescript(SCHEMA)
+            if "code_version" not in {r[1] for r in self.db.execute("PRAGMA table_info(scenes)")}:
+                # a store from before scenes kept their code version: its rows stay NULL (unrecorded)
+                self.db.execute("ALTER TABLE scenes ADD COLUMN code_version TEXT")
         stored = self.config()
         if config is not None:
             if stored is None:
                 with self.db:
                     self.db.execute("INSERT INTO campaign VALUES ('config', ?)", (json.dumps(config, sort_keys=True),))
-                    self.db.execute("INSERT INTO campaign VALUES ('code_version', ?)", (code_version(),))
+                    self.db.execute("INSERT INTO campaign VALUES ('code_version', ?)", (self.writer_code_version,))
             elif stored != json.loads(json.dumps(config, sort_keys=True)):
                 diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
                 self.db.close()
@@ -88,6 +94,11 @@ class RunStore:
         """Content hash of the code that started the campaign (None for stores from before it was kept)."""
         row = self.db.execute("SELECT value FROM campaign WHERE key='code_version'").fetchone()
         return row[0] if row else None
+
+    def scene_code_versions(self) -> dict[str, int]:
+        """{code version: scenes it picked}; 'unrecorded' counts rows written before scenes kept it."""
+        rows = self.db.execute("SELECT code_version, COUNT(*) FROM scenes GROUP BY code_version ORDER BY code_version")
+        return {v or "unrecorded": n for v, n in rows}
 
     def done(self) -> set[tuple[str, int]]:
         """(refiner, scene_id) of every finished scene."""
@@ -127,9 +138,10 @@ class RunStore:
                                     (refiner, scene_id, p["pick_index"], key, c["part"], "executed", p["te_mm"],
                                      p["re_deg"], p["adds_mm"], p["confidence"], int(p["success"]), p["cause"]))
             occ = picks[0]["occupancy"] if picks else 0.0
-            self.db.execute("INSERT INTO scenes VALUES (?,?,?,?,?,?,?,?)",
+            self.db.execute("INSERT INTO scenes (refiner, scene_id, seed, parts, occupancy, picks, seconds, sweep_value, "
+                            "code_version) VALUES (?,?,?,?,?,?,?,?,?)",
                             (refiner, scene_id, record["seed"], record.get("parts", 0), occ, len(picks), seconds,
-                             record.get("sweep_value")))
+                             record.get("sweep_value"), self.writer_code_version))
 
     def picks(self) -> list[dict]:
         """Every pick, ordered by refiner, scene and pick index."""

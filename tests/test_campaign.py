@@ -138,6 +138,43 @@ def test_resume_after_sigkill_gives_the_same_picks(tiny, serial_run, tmp_path):
     assert picks_of(tmp_path) == picks_of(serial_run)
 
 
+def test_a_campaign_resumed_by_other_code_says_so_in_its_report(tiny, serial_run, tmp_path, monkeypatch, caplog):
+    import json
+    import shutil
+
+    import scenarios.run_store
+    from reports.report import build_report
+
+    shutil.copy(serial_run / "campaign.sqlite", tmp_path / "campaign.sqlite")
+    with sqlite3.connect(tmp_path / "campaign.sqlite") as c:  # scene 1 not picked yet
+        for table in ("scenes", "picks", "candidates"):
+            c.execute(f"DELETE FROM {table} WHERE scene_id = 1")
+    first = RunStore(tmp_path, create=False).scene_code_versions()
+    monkeypatch.setattr(scenarios.run_store, "code_version", lambda: "feedfacefeedface")
+    with caplog.at_level("WARNING", logger="scenarios.campaign"):
+        run_campaign(CampaignSpec(tiny, ("oracle",), 2, 7, max_picks=2), tmp_path, workers=1).close()
+    assert "feedfacefeedface" in caplog.text
+    assert picks_of(tmp_path) == picks_of(serial_run)
+    store = RunStore(tmp_path, create=False)
+    assert store.scene_code_versions() == {**first, "feedfacefeedface": 1} and sum(first.values()) == 1
+    store.close()
+    page = build_report(tmp_path).read_text()
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert len(summary["scene_code_versions"]) == 2 and "more than one code version" in page
+
+
+def test_a_store_from_before_scene_code_versions_opens_with_them_unrecorded(serial_run, tmp_path):
+    import shutil
+
+    shutil.copy(serial_run / "campaign.sqlite", tmp_path / "campaign.sqlite")
+    with sqlite3.connect(tmp_path / "campaign.sqlite") as c:
+        c.executescript("CREATE TABLE old AS SELECT refiner, scene_id, seed, parts, occupancy, picks, seconds, "
+                        "sweep_value FROM scenes; DROP TABLE scenes; ALTER TABLE old RENAME TO scenes;")
+    store = RunStore(tmp_path, create=False)
+    assert store.scene_code_versions() == {"unrecorded": 2} and len(store.done()) == 2
+    store.close()
+
+
 def test_a_different_command_on_a_store_is_refused_and_the_store_kept(tiny, serial_run, capsys):
     before = picks_of(serial_run)
     assert main(["run", tiny, "--refiner", "oracle", "--scenes", "3", "--seed", "7", "--max-picks", "2",
@@ -209,6 +246,7 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     assert cells == len(picks)
     assert summary["config"]["refiners"] == ["oracle"]
     assert summary["paired"] == {"oracle": {}} and "Paired by scene" not in page  # nothing to pair with
+    assert len(summary["scene_code_versions"]) == 1 and "more than one code version" not in page
     from scenarios.code_version import code_version
     assert summary["code_version"] == code_version() and len(code_version()) == 16
     assert set(summary["refiners"]["oracle"]["executable_pose_recall_by_family"].values()) == {1.0}  # oracle poses
