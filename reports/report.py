@@ -203,7 +203,6 @@ def _page(summary: dict, refiners: list[str], figures: list[Path]) -> str:
     mixed = ("<p><strong>The scenes were picked by more than one code version</strong> (the campaign was resumed "
              "after the code changed), so the refiners' numbers may not be comparable: "
              + html.escape(", ".join(f"{v}: {n} scenes" for v, n in versions.items())) + ".</p>") if len(versions) > 1 else ""
-
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>binpick campaign report</title>"
             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
             "td,th{border:1px solid #bbb;padding:4px 8px;text-align:right}figure{display:inline-block;margin:8px}"

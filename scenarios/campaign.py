@@ -105,9 +105,11 @@ def run_campaign(spec: CampaignSpec, out_dir: Path, workers: int = 1, progress=N
         pick_refiner(name)
     store = RunStore(out_dir, spec.config(s))
     done = store.done()
-    if done and store.code_version() not in (None, store.writer_code_version):
-        log.warning("resuming a campaign that code version %s started, with code version %s: its scenes keep the "
-                    "version that picked them and the report lists both", store.code_version(), store.writer_code_version)
+    others = sorted(set(store.scene_code_versions()) - {store.writer_code_version})
+    if others:
+        log.warning("resuming a campaign whose finished scenes were picked by code version %s, with code version %s: "
+                    "every scene keeps the version that picked it and the report lists them", ", ".join(others),
+                    store.writer_code_version)
     # scene id = level x scenes + k: every level re-uses the piles' seeds (paired across levels too)
     jobs = [(spec.scenario, r, k, spec.scenes, spec.seed, spec.tool, spec.max_picks)
             for k in range(spec.scenes * len(s.sweep_levels())) for r in spec.refiners if (r, k) not in done]
