@@ -17,6 +17,8 @@ from perception.proposals import REPROPOSAL_RE_RAD, REPROPOSAL_TE_M
 from scenarios.bop_read import read_json, scene_dirs, scene_meta
 
 OCCUPANCY_BINS = (0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 1.01)
+VISIBILITY_BINS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.01)
+"""Bands of the matched instance's visible fraction (BOP ``visib_fract``): the paper's Fig. 3c."""
 MOST_CONFIDENT = 3
 """Estimates per image in the ``most_confident`` group: what a pick planner, which tries the most
 confident candidates first, picks from."""
@@ -37,23 +39,29 @@ class ScoredEstimate:
     adds_m: float
     mssd_m: float
     occupancy: float
+    visib_fract: float
+    """Visible fraction of the matched ground-truth instance (nan without scene_gt_info.json)."""
     reproposal: bool
     score: float
     """The estimate's score column (a refiner's confidence)."""
 
 
 def load_ground_truth(dataset: Path) -> tuple[dict, dict]:
-    """({(scene_id, im_id): [(obj_id, T_cam_part)]}, {scene_id: occupancy or nan}) from scene_gt.json files."""
+    """({(scene_id, im_id): [(obj_id, T_cam_part, visib_fract or nan)]}, {scene_id: occupancy or nan})
+    from the scene_gt.json and scene_gt_info.json files."""
     gt, occ = {}, {}
     for d in scene_dirs(dataset):
         sid = int(d.name)
+        infos = read_json(d / "scene_gt_info.json") if (d / "scene_gt_info.json").exists() else {}
         for im_key, insts in read_json(d / "scene_gt.json").items():
             rows = []
-            for g in insts:
+            info = infos.get(im_key, [])
+            for k, g in enumerate(insts):
                 T = np.eye(4)
                 T[:3, :3] = np.array(g["cam_R_m2c"], float).reshape(3, 3)
                 T[:3, 3] = np.array(g["cam_t_m2c"], float) * 1e-3
-                rows.append((int(g["obj_id"]), T))
+                vis = float(info[k].get("visib_fract", np.nan)) if k < len(info) else np.nan
+                rows.append((int(g["obj_id"]), T, vis))
             gt[(sid, int(im_key))] = rows
         occ[sid] = float(scene_meta(d).get("occupancy", np.nan))
     return gt, occ
@@ -63,11 +71,11 @@ def score_estimates(estimates, gt: dict, occupancy: dict, models: dict[int, Obje
     """(scored estimates, number unmatched)."""
     scored, unmatched = [], 0
     for e in estimates:
-        cands = [(k, T) for k, (obj, T) in enumerate(gt.get((e.scene_id, e.im_id), [])) if obj == e.obj_id]
+        cands = [(k, T, v) for k, (obj, T, v) in enumerate(gt.get((e.scene_id, e.im_id), [])) if obj == e.obj_id]
         if not cands:
             unmatched += 1
             continue
-        k, T_g = min(cands, key=lambda c: np.linalg.norm(c[1][:3, 3] - e.T_cam_part[:3, 3]))
+        k, T_g, vis = min(cands, key=lambda c: np.linalg.norm(c[1][:3, 3] - e.T_cam_part[:3, 3]))
         m = models[e.obj_id]
         t_err = float(pm.te(e.T_cam_part, T_g, m.discrete, m.axis)[0])
         r_err = float(pm.re(e.T_cam_part, T_g, m.discrete, m.axis)[0])
@@ -75,7 +83,7 @@ def score_estimates(estimates, gt: dict, occupancy: dict, models: dict[int, Obje
             e.scene_id, e.im_id, e.obj_id, m.family, k, t_err, r_err,
             float(pm.add(e.T_cam_part, T_g, m.points_m)[0]), float(pm.adds(e.T_cam_part, T_g, m.points_m)[0]),
             float(pm.mssd(e.T_cam_part, T_g, m.points_m[::4], m.symmetries)[0]),
-            occupancy.get(e.scene_id, np.nan), bool(t_err > REPROPOSAL_TE_M or r_err > REPROPOSAL_RE_RAD), float(e.score)))
+            occupancy.get(e.scene_id, np.nan), vis, bool(t_err > REPROPOSAL_TE_M or r_err > REPROPOSAL_RE_RAD), float(e.score)))
     return scored, unmatched
 
 
@@ -102,18 +110,25 @@ def most_confident(scored: list[ScoredEstimate], per_image: int = MOST_CONFIDENT
 def summarize(scored: list[ScoredEstimate], unmatched: int = 0) -> dict:
     """Counts, re-proposal share, share within 2 mm and 2 degrees, median and 90th percentile of te
     (mm), re (deg), ADD-S (mm): over all estimates, over refinement cases only, over the
-    ``MOST_CONFIDENT`` highest-scoring estimates of each image, per family and per occupancy band."""
+    ``MOST_CONFIDENT`` highest-scoring estimates of each image, per family, per occupancy band and per
+    band of the instance's visible fraction."""
     out = {"count": len(scored) + unmatched, "matched": len(scored), "unmatched": unmatched,
            "overall": _stats(scored), "refinement_cases": _stats([r for r in scored if not r.reproposal]),
            "most_confident": _stats(most_confident(scored)),
            "by_family": {f: _stats([r for r in scored if r.family == f]) for f in sorted({r.family for r in scored})}}
+    out["by_occupancy"] = _bands(scored, "occupancy", OCCUPANCY_BINS)
+    out["by_visibility"] = _bands(scored, "visib_fract", VISIBILITY_BINS)
+    return out
+
+
+def _bands(scored: list[ScoredEstimate], field: str, edges: tuple) -> dict:
+    """{'lo-hi': stats} of the estimates whose ``field`` lies in [lo, hi), for the non-empty bands."""
     bands = {}
-    for lo, hi in zip(OCCUPANCY_BINS[:-1], OCCUPANCY_BINS[1:]):
-        rows = [r for r in scored if lo <= r.occupancy < hi]
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        rows = [r for r in scored if lo <= getattr(r, field) < hi]
         if rows:
             bands[f"{lo:.1f}-{min(hi, 1.0):.1f}"] = _stats(rows)
-    out["by_occupancy"] = bands
-    return out
+    return bands
 
 
 def dataset_summary(dataset: Path, estimates, models: dict[int, ObjectModel]) -> dict:
@@ -144,6 +159,8 @@ def format_summary(summary: dict) -> str:
         lines.append(row(f"family {f}", s))
     for b, s in summary["by_occupancy"].items():
         lines.append(row(f"occupancy {b}", s))
+    for b, s in summary.get("by_visibility", {}).items():
+        lines.append(row(f"visible {b}", s))
     lines.append("(te and ADD-S in mm, re in degrees; re-proposal: te > 20 mm or re > 12 deg; precise: te <= 2 mm "
                  "and re <= 2 deg; most confident: the highest scores of each image)")
     return "\n".join(lines)

@@ -104,17 +104,20 @@ def test_all_sources_write_bop_csv_and_summary(dataset):
 
 
 def _independent_errors(dataset, csv_path):
-    """te (mm), re (deg), ADD-S (mm) per CSV row, from scene_gt.json, models/*.ply and the formulas."""
+    """te (mm), re (deg), ADD-S (mm) and the matched instance's visible fraction per CSV row, from
+    scene_gt.json, scene_gt_info.json, models/*.ply and the formulas."""
     info = json.loads((dataset / "models" / "models_info.json").read_text())
     gts = {int(d.name): json.loads((d / "scene_gt.json").read_text()) for d in (dataset / "test").iterdir()}
+    gt_info = {int(d.name): json.loads((d / "scene_gt_info.json").read_text()) for d in (dataset / "test").iterdir()}
     rows = list(csv.DictReader(open(csv_path)))
     out = []
     for row in rows:
         obj = int(row["obj_id"])
         R_e = np.array(row["R"].split(), float).reshape(3, 3)
         t_e = np.array(row["t"].split(), float)
-        insts = [g for g in gts[int(row["scene_id"])][row["im_id"]] if g["obj_id"] == obj]
-        g = min(insts, key=lambda g: np.linalg.norm(np.array(g["cam_t_m2c"]) - t_e))
+        insts = [(k, g) for k, g in enumerate(gts[int(row["scene_id"])][row["im_id"]]) if g["obj_id"] == obj]
+        k, g = min(insts, key=lambda kg: np.linalg.norm(np.array(kg[1]["cam_t_m2c"]) - t_e))
+        visib = gt_info[int(row["scene_id"])][row["im_id"]][k]["visib_fract"]
         R_g, t_g = np.array(g["cam_R_m2c"]).reshape(3, 3), np.array(g["cam_t_m2c"])
         # every symmetry of the model, continuous axes sampled every 0.1 degree
         discrete = [np.eye(4)] + [np.array(S).reshape(4, 4) for S in info[str(obj)]["symmetries_discrete"]]
@@ -130,7 +133,7 @@ def _independent_errors(dataset, csv_path):
         x = mesh.sample(3000, seed=1)
         a_g, a_e = x @ R_g.T + t_g, x @ R_e.T + t_e
         d = np.sqrt(((a_g[:, None] - a_e[None]) ** 2).sum(-1)).min(axis=1)
-        out.append((te, re, d.mean()))
+        out.append((te, re, d.mean(), visib))
     return np.array(out)
 
 
@@ -158,6 +161,13 @@ def test_errors_command_agrees_with_independent_computation(dataset):
     mc = json.loads(r.stdout)["most_confident"]
     assert mc["count"] == len(top) < len(ref)
     assert mc["te_mm"]["median"] == pytest.approx(np.median(ref[top, 0]), abs=1e-3)
+    # by the visible fraction of the matched instance, in bands of 0.2
+    bands = json.loads(r.stdout)["by_visibility"]
+    assert sum(b["count"] for b in bands.values()) == len(ref) and len(bands) >= 2
+    for name, b in bands.items():
+        lo, hi = map(float, name.split("-"))
+        mine = (ref[:, 3] >= lo) & ((ref[:, 3] < hi) | (hi == 1.0))
+        assert b["count"] == mine.sum() and b["te_mm"]["median"] == pytest.approx(np.median(ref[mine, 0]), abs=1e-3)
     assert mc["re_deg"]["median"] == pytest.approx(np.median(ref[top, 1]), abs=0.01)
 
 
