@@ -19,6 +19,7 @@ from cell.part_catalog import get_part
 from reports.figures import bar_chart, heat_map
 from reports.paired import paired_comparison
 from scenarios.pick_judge import CAUSES
+from scenarios.pose_errors import VISIBILITY_BINS
 from scenarios.run_store import RunStore
 
 OCCUPANCY_BINS = (0.0, 0.3, 0.5, 0.7, 0.9, 1.01)
@@ -92,6 +93,13 @@ def refiner_summary(picks: list[dict], refined: list[tuple]) -> dict:
         conf_err.append({"confidence_bin": [k / 10, (k + 1) / 10], "candidates": len(b),
                          "te_mm_median": _median(r[0] for r in b) if b else None})
     lat = [(p["refine_s"] or 0.0) * 1e3 for p in picks]
+    visibility = []
+    for v_lo, v_hi in zip(VISIBILITY_BINS[:-1], VISIBILITY_BINS[1:]):
+        band = [p for p in picks if p.get("visib_fract") is not None and v_lo <= p["visib_fract"] < v_hi]
+        if band:
+            k = sum(p["success"] for p in band)
+            visibility.append({"visible": [v_lo, min(v_hi, 1.0)], "picks": len(band), "pick_success": k / len(band),
+                               "pick_success_ci95": list(wilson_interval(k, len(band)))})
     sweep = []
     for v in sorted({p["sweep_value"] for p in picks if p.get("sweep_value") is not None}, key=_level_order):
         lv = [p for p in picks if p["sweep_value"] == v]
@@ -109,6 +117,7 @@ def refiner_summary(picks: list[dict], refined: list[tuple]) -> dict:
         "confidence_calibration": calib,
         "confidence_vs_te_mm": conf_err,
         "success_by_sweep_level": sweep,
+        "success_by_visibility": visibility,
         "success_by_family": {f: sum(p["success"] for p in picks if p["family"] == f) /
                               max(1, sum(p["family"] == f for p in picks)) for f in families},
         "executable_pose_recall_by_family": _executable_recall(refined),
@@ -162,6 +171,14 @@ def build_report(out_dir: Path) -> Path:
                                      [100 * x["pick_success"] for x in lv], f"{r}: pick success (%) by {param}, 95 % CI",
                                      "{:.0f} %", [100 * x["pick_success_ci95"][0] for x in lv],
                                      [100 * x["pick_success_ci95"][1] for x in lv]))
+        vis = s["success_by_visibility"]
+        if vis:
+            figures.append(bar_chart(rep / f"visibility_{r}.png",
+                                     [f"visible {100 * x['visible'][0]:.0f}-{100 * x['visible'][1]:.0f} % (n={x['picks']})" for x in vis],
+                                     [100 * x["pick_success"] for x in vis],
+                                     f"{r}: pick success (%) by the target's visible fraction, 95 % CI", "{:.0f} %",
+                                     [100 * x["pick_success_ci95"][0] for x in vis],
+                                     [100 * x["pick_success_ci95"][1] for x in vis]))
         recall = s["executable_pose_recall_by_family"]
         if recall:
             figures.append(bar_chart(rep / f"recall_{r}.png", list(recall), [100 * v for v in recall.values()],

@@ -26,7 +26,7 @@ CREATE TABLE IF NOT EXISTS picks (
     part TEXT NOT NULL, family TEXT NOT NULL, zone TEXT NOT NULL, occupancy REAL NOT NULL,
     tool TEXT NOT NULL, success INTEGER NOT NULL, cause TEXT NOT NULL,
     te_mm REAL, re_deg REAL, adds_mm REAL, coarse_te_mm REAL, coarse_re_deg REAL, confidence REAL,
-    render_s REAL, propose_s REAL, refine_s REAL, plan_s REAL, execute_s REAL, sweep_value REAL,
+    render_s REAL, propose_s REAL, refine_s REAL, plan_s REAL, execute_s REAL, sweep_value REAL, visib_fract REAL,
     PRIMARY KEY (refiner, scene_id, pick_index));
 CREATE TABLE IF NOT EXISTS candidates (
     refiner TEXT NOT NULL, scene_id INTEGER NOT NULL, pick_index INTEGER NOT NULL, key INTEGER NOT NULL,
@@ -36,7 +36,7 @@ CREATE TABLE IF NOT EXISTS candidates (
 """
 PICK_COLUMNS = ("refiner", "scene_id", "pick_index", "part", "family", "zone", "occupancy", "tool", "success",
                 "cause", "te_mm", "re_deg", "adds_mm", "coarse_te_mm", "coarse_re_deg", "confidence",
-                "render_s", "propose_s", "refine_s", "plan_s", "execute_s", "sweep_value")
+                "render_s", "propose_s", "refine_s", "plan_s", "execute_s", "sweep_value", "visib_fract")
 
 
 class StoreError(ValueError):
@@ -68,9 +68,10 @@ class RunStore:
             raise StoreError(f"{self.path} is empty")
         with self.db:
             self.db.executescript(SCHEMA)
-            if "code_version" not in {r[1] for r in self.db.execute("PRAGMA table_info(scenes)")}:
-                # a store from before scenes kept their code version: its rows stay NULL (unrecorded)
-                self.db.execute("ALTER TABLE scenes ADD COLUMN code_version TEXT")
+            # a store from before these columns: its rows stay NULL (unrecorded)
+            for table, column, kind in (("scenes", "code_version", "TEXT"), ("picks", "visib_fract", "REAL")):
+                if column not in {r[1] for r in self.db.execute(f"PRAGMA table_info({table})")}:
+                    self.db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {kind}")
         stored = self.config()
         if config is not None:
             if stored is None:
@@ -110,11 +111,11 @@ class RunStore:
         with self.db:
             for p in picks:
                 sec = p["seconds"]
-                self.db.execute(f"INSERT INTO picks VALUES ({', '.join('?' * len(PICK_COLUMNS))})", (
+                self.db.execute(f"INSERT INTO picks ({', '.join(PICK_COLUMNS)}) VALUES ({', '.join('?' * len(PICK_COLUMNS))})", (
                     refiner, scene_id, p["pick_index"], p["part"], p["family"], p["zone"], p["occupancy"], p["tool"],
                     int(p["success"]), p["cause"], p["te_mm"], p["re_deg"], p["adds_mm"], p["coarse_te_mm"],
                     p["coarse_re_deg"], p["confidence"], sec.get("render"), sec.get("propose"), sec.get("refine"),
-                    sec.get("plan"), sec.get("execute"), record.get("sweep_value")))
+                    sec.get("plan"), sec.get("execute"), record.get("sweep_value"), p["facts"].get("visib_fract")))
             picked_frames = [f for f in record["frames"] if not f.get("shaken")]  # a shaken frame was imaged again
             for f in picked_frames:
                 for c in f["candidates"]:

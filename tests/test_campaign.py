@@ -163,16 +163,21 @@ def test_a_campaign_resumed_by_other_code_says_so_in_its_report(tiny, serial_run
     assert len(summary["scene_code_versions"]) == 2 and "more than one code version" in page
 
 
-def test_a_store_from_before_scene_code_versions_opens_with_them_unrecorded(serial_run, tmp_path):
+def test_a_store_from_before_scene_code_versions_and_visibility_opens_with_them_unrecorded(serial_run, tmp_path):
     import shutil
 
     shutil.copy(serial_run / "campaign.sqlite", tmp_path / "campaign.sqlite")
     with sqlite3.connect(tmp_path / "campaign.sqlite") as c:
         c.executescript("CREATE TABLE old AS SELECT refiner, scene_id, seed, parts, occupancy, picks, seconds, "
                         "sweep_value FROM scenes; DROP TABLE scenes; ALTER TABLE old RENAME TO scenes;")
+        c.execute("ALTER TABLE picks DROP COLUMN visib_fract")
+    before = [{k: v for k, v in p.items() if k != "visib_fract"} for p in picks_of(serial_run)]
     store = RunStore(tmp_path, create=False)
     assert store.scene_code_versions() == {"unrecorded": 2} and len(store.done()) == 2
     store.close()
+    after = picks_of(tmp_path)
+    assert {p["visib_fract"] for p in after} == {None} and [{k: v for k, v in p.items() if k != "visib_fract"}
+                                                          for p in after] == before
 
 
 def test_a_different_command_on_a_store_is_refused_and_the_store_kept(tiny, serial_run, capsys):
@@ -247,6 +252,11 @@ def test_report_builds_and_its_numbers_match_the_picks_table(serial_run):
     assert summary["config"]["refiners"] == ["oracle"]
     assert summary["paired"] == {"oracle": {}} and "Paired by scene" not in page  # nothing to pair with
     assert len(summary["scene_code_versions"]) == 1 and "more than one code version" not in page
+    vis = s["success_by_visibility"]  # the target's visible fraction, in bands of 0.2
+    assert sum(b["picks"] for b in vis) == len(picks) and "visibility_oracle.png" in page
+    for b in vis:
+        mine = [p for p in picks if b["visible"][0] <= p["visib_fract"] < b["visible"][1] + (b["visible"][1] == 1.0)]
+        assert b["picks"] == len(mine) and b["pick_success"] == sum(p["success"] for p in mine) / len(mine)
     from scenarios.code_version import code_version
     assert summary["code_version"] == code_version() and len(code_version()) == 16
     assert set(summary["refiners"]["oracle"]["executable_pose_recall_by_family"].values()) == {1.0}  # oracle poses
