@@ -9,6 +9,7 @@ so in its report; a different config on an existing store is refused. Reports re
 """
 from __future__ import annotations
 
+import functools
 import json
 import sqlite3
 from pathlib import Path
@@ -53,8 +54,6 @@ class RunStore:
         if not self.path.exists() and not create:
             raise StoreError(f"no run store at {self.path}; run 'binpick run' or 'binpick compare' with --out {out_dir}")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.writer_code_version = code_version()
-        """The code version this process runs (read once, when the campaign starts or resumes)."""
         try:
             self.db = sqlite3.connect(self.path)
             self.db.execute("PRAGMA journal_mode=WAL")
@@ -83,6 +82,11 @@ class RunStore:
                 self.db.close()
                 raise StoreError(f"{self.path} holds a different campaign (differs in: {', '.join(diff)}); "
                                  f"use another --out or the same command as before")
+
+    @functools.cached_property
+    def writer_code_version(self) -> str:
+        """The code version this process runs, read once, when it first writes (or compares) a scene."""
+        return code_version()
 
     def close(self) -> None:
         self.db.close()
