@@ -8,7 +8,8 @@ Applied in this order to metric depth (metres, 0 = no return):
    background;
 4. dropout: on steep incidence (ramping from ``incidence_dropout_start_deg`` to
    ``incidence_dropout_full_deg``), on specular material (in correlated blobs), in random holes, and a
-   global per-pixel fraction (the paper's 0-40 % sweep).
+   global fraction of the pixels (the paper's 0-40 % sweep), in blobs ``dropout_blob_px`` across (a
+   real sensor loses depth in patches, not in single pixels) or, at 0, pixel by pixel.
 Each surviving pixel gets a confidence in [0, 1] from its incidence angle, its local isolation
 (share of neighbours at a consistent depth) and its material.
 """
@@ -57,7 +58,11 @@ class SensorParams:
     hole_radius_px: float = 4.0
     """Mean hole radius, pixels."""
     global_dropout: float = 0.0
-    """Share of all remaining pixels dropped independently, [0, 0.4] in the paper's sweep."""
+    """Share of all pixels dropped, [0, 0.4] in the paper's sweep."""
+    dropout_blob_px: float = 8.0
+    """Correlation length (Gaussian sigma, pixels) of the global dropout's blobs; 0 drops each pixel
+    independently. 8 px is about 8 mm at the dense bin's range: patches about 2 cm across, the size
+    of a part's face."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,14 +138,11 @@ def apply_sensor(rgb: np.ndarray, depth_m: np.ndarray, material: np.ndarray, int
     p_inc = np.clip((theta - a0) / max(a1 - a0, 1e-6), 0.0, 1.0)
     drop |= rng.random((H, W)) < p_inc
     if params.specular_dropout > 0:
-        blobs = cv2.GaussianBlur(rng.random((H, W)).astype(np.float32), (0, 0), 3.0)
         spec = material == MATERIAL_CODES["specular"]
-        if spec.any():
-            thresh = np.quantile(blobs[spec], 1.0 - params.specular_dropout)
-            drop |= spec & (blobs >= thresh)
+        drop |= _blobs(rng, spec, params.specular_dropout, 3.0)
     drop |= _holes(H, W, params, rng)
     if params.global_dropout > 0:
-        drop |= rng.random((H, W)) < params.global_dropout
+        drop |= _blobs(rng, np.ones((H, W), bool), params.global_dropout, params.dropout_blob_px)
     z = np.where(drop, 0.0, z)
     valid = z > 0
 
@@ -160,6 +162,18 @@ def _depth_edges(z: np.ndarray, valid: np.ndarray, threshold_m: float):
         z_far = np.nanmax(neigh, axis=0)
     edge = valid & np.isfinite(z_near) & (z_far - z_near > threshold_m)
     return edge, np.nan_to_num(z_near), np.nan_to_num(z_far)
+
+
+def _blobs(rng: np.random.Generator, where: np.ndarray, share: float, sigma_px: float) -> np.ndarray:
+    """(H, W) bool: ``share`` of the pixels in ``where`` (H, W) bool, in blobs of Gaussian correlation
+    length ``sigma_px`` (a blurred uniform field above its quantile); independent pixels at 0."""
+    field = rng.random(where.shape)
+    if sigma_px <= 0:
+        return where & (field < share)
+    blobs = cv2.GaussianBlur(field.astype(np.float32), (0, 0), sigma_px)
+    if not where.any():
+        return np.zeros(where.shape, bool)
+    return where & (blobs >= np.quantile(blobs[where], 1.0 - share))
 
 
 def _holes(H: int, W: int, params: SensorParams, rng: np.random.Generator) -> np.ndarray:

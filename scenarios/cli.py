@@ -36,9 +36,10 @@ def cmd_scenarios(args) -> int:
         s = load_scenario(args.file)
         print(f"{args.file}: ok ({s.name}: {', '.join(s.expanded_mix())})")
         return 0
-    for name, path in scenario_files().items():
-        s = load_scenario(str(path))
-        print(f"{name:14s} {s.description}")
+    files = scenario_files()
+    width = max(map(len, files), default=0)
+    for name, path in files.items():
+        print(f"{name:{width}s}  {load_scenario(str(path)).description}")
     return 0
 
 

@@ -79,6 +79,8 @@ class SensorSection:
     holes_per_mpx: float = _f(SensorParams.holes_per_mpx, "random holes per million pixels", 0, 2000)
     hole_radius_px: float = _f(SensorParams.hole_radius_px, "mean hole radius", 0.5, 100)
     global_dropout: float = _f(SensorParams.global_dropout, "share of all pixels dropped", 0, 0.6)
+    dropout_blob_px: float = _f(SensorParams.dropout_blob_px,
+                                "size (Gaussian sigma) of the global dropout's blobs; 0 = pixel by pixel", 0, 50)
 
 
 PROPOSAL_SOURCES = ("detector", "template", "perturbed")

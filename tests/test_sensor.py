@@ -49,12 +49,30 @@ def test_dark_material_is_noisier():
     assert ratio == pytest.approx(2.0, rel=0.1)
 
 
+@pytest.mark.parametrize("blob_px", [0.0, 3.0])
 @pytest.mark.parametrize("fraction", [0.1, 0.4])
-def test_global_dropout_fraction(fraction):
+def test_global_dropout_fraction(fraction, blob_px):
     rgb, depth, mat = flat()
-    obs = apply_sensor(rgb, depth, mat, INTR, only(global_dropout=fraction), np.random.default_rng(1))
+    obs = apply_sensor(rgb, depth, mat, INTR, only(global_dropout=fraction, dropout_blob_px=blob_px),
+                       np.random.default_rng(1))
     assert obs.dropped.mean() == pytest.approx(fraction, abs=0.01)
     assert np.all(obs.depth_m[obs.dropped] == 0) and np.all(obs.confidence[obs.dropped] == 0)
+
+
+def test_global_dropout_comes_in_blobs_of_the_set_size():
+    """The chance that the pixel k to the right of a dropped one is dropped too: the share itself for
+    independent pixels, far above it within a blob, falling back towards it beyond the blob's size."""
+    rgb, depth, mat = flat()
+
+    def neighbour_dropped(blob_px, k):
+        d = apply_sensor(rgb, depth, mat, INTR, only(global_dropout=0.2, dropout_blob_px=blob_px),
+                         np.random.default_rng(3)).dropped
+        return (d[:, :-k] & d[:, k:]).sum() / d[:, :-k].sum()
+
+    assert neighbour_dropped(0.0, 1) == pytest.approx(0.2, abs=0.02)
+    assert neighbour_dropped(3.0, 1) > 0.8
+    assert neighbour_dropped(3.0, 30) == pytest.approx(0.2, abs=0.05)
+    assert neighbour_dropped(8.0, 8) > neighbour_dropped(3.0, 8) + 0.2
 
 
 def test_specular_dropout_only_on_specular_material():
