@@ -179,7 +179,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 est = [EstimatedPart(i, get_part(objs[p.obj_id].name), T_world_cam @ T_ref[i]) for i, p in enumerate(props)]
                 cscene = CollisionScene(spec, est, transform_points(T_world_cam, sobs.points_cam),
                                         _segment_of_points(props, sobs.pixels))
-                cands = [PlanCandidate(i, e.model, e.T_world_part, float(conf[i])) for i, e in enumerate(est)]
+                rank = planning_confidence(s.planner.confidence, refiner.name, conf, [p.score for p in props])
+                cands = [PlanCandidate(i, e.model, e.T_world_part, float(rank[i])) for i, e in enumerate(est)]
                 plan, checks = planner.plan(cands, cscene, TOOLS[tool], PARK_Q_RAD,
                                             seed=plan_seed, avoid=avoid)
                 sec["plan"] += time.perf_counter() - t0
@@ -198,7 +199,7 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                          "segments_refined_from_memory": memory.recalled - recalled_before,
                          "wide_screening": wide, "shaken": False}
             record["frames"].append(frame_row)
-            key = plan.key if plan is not None else (int(np.argmax(conf)) if len(conf) else -1)
+            key = plan.key if plan is not None else (int(np.argmax(rank)) if len(conf) else -1)
             if key < 0:
                 break  # nothing detected at all: the scene ends without an attempt
             if plan is None and shakes < MAX_SHAKES:  # nothing is reachable: shake the bin, image again
@@ -315,6 +316,18 @@ def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, dept
                      grasp_point_error_m=gerr, axis_error_deg=aerr, tool=plan.tool, grasp_state=rep.grasp_state,
                      grasped_other=rep.grasped_body >= 0 and rep.grasped_body != body,
                      grasped_target=rep.grasped_body == body, lost_in=rep.lost_in, **base)
+
+
+def planning_confidence(mode: str, refiner_name: str, confidence: np.ndarray, scores) -> np.ndarray:
+    """(B,) what the planner ranks the candidates of a frame by (``planner.confidence``): the refiner's
+    confidence (B,), or with ``refiner_x_score`` that times the proposals' scores (B,). The
+    refiners' confidence says whether a correction landed; it was trained on candidates near the
+    truth and cannot tell the detector's flips, which its score does. ``none``'s confidence is the
+    score and ``oracle``'s is 1, so they rank the same in both modes."""
+    confidence = np.asarray(confidence, float)
+    if mode == "refiner" or refiner_name in ("none", "oracle"):
+        return confidence
+    return confidence * np.asarray(scores, float)
 
 
 def _tidy(scene: Scene, remaining: list[int], centre_m: np.ndarray) -> list[int]:

@@ -114,12 +114,23 @@ class DetectorSection:
                               "'perturbed' source: Student-t degrees of freedom (small: heavy tails)", 1, 1000)
 
 
+CONFIDENCE_MODES = ("refiner", "refiner_x_score")
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerSection:
+    confidence: str = _f("refiner", "what the planner ranks candidates by: 'refiner' (the refiner's confidence) or "
+                                    "'refiner_x_score' (times the proposal's score, the detector's evidence that the "
+                                    "pose is in the right basin); 'none' ranks by the score and 'oracle' by 1 either way",
+                         choices=CONFIDENCE_MODES)
+
+
 @dataclasses.dataclass(frozen=True)
 class SweepSection:
     parameter: str = _f("", "a numeric scenario key swept by a campaign, e.g. 'parts.fill_ratio' (occupancy), "
                             "'bin.depth_mm', 'sensor.global_dropout', 'detector.min_visib_fract' (visibility), "
-                            "'detector.perturbed_rotation_deg' (the perturbed source's error), or 'detector.source' (the "
-                            "proposal source)")
+                            "'detector.perturbed_rotation_deg' (the perturbed source's error), 'detector.source' (the "
+                            "proposal source) or 'planner.confidence' (what the planner ranks by)")
     values: tuple = _f((), "the levels; each is checked like the key itself")
 
 
@@ -134,6 +145,8 @@ class Scenario:
     detector: DetectorSection = dataclasses.field(default_factory=DetectorSection,
                                                   metadata={"doc": "the proposal source and how the detector's "
                                                                    "segmentation fails"})
+    planner: PlannerSection = dataclasses.field(default_factory=PlannerSection,
+                                                metadata={"doc": "how the pick planner chooses among candidates"})
     sweep: SweepSection = dataclasses.field(default_factory=SweepSection,
                                             metadata={"doc": "one parameter a campaign runs at every level"})
     source: str = _f("<defaults>", "file the scenario came from")
@@ -145,7 +158,7 @@ class Scenario:
 
     def sweep_levels(self) -> list[tuple[float | str | None, "Scenario"]]:
         """(value, scenario at that value) per sweep level; [(None, self)] without a sweep. Values of
-        numeric keys are floats, of 'detector.source' strings."""
+        numeric keys are floats, of 'detector.source' and 'planner.confidence' strings."""
         if not self.sweep.parameter:
             return [(None, self)]
         section, key = self.sweep.parameter.split(".")
@@ -273,7 +286,7 @@ def _validate(s: Scenario, where: str) -> None:
                             f"must exceed sensor.incidence_dropout_start_deg = {s.sensor.incidence_dropout_start_deg}")
 
 
-SWEEPABLE = ("bin", "parts", "camera", "sensor", "detector")
+SWEEPABLE = ("bin", "parts", "camera", "sensor", "detector", "planner")
 
 
 def _validate_sweep(s: Scenario, where: str) -> None:
@@ -285,8 +298,8 @@ def _validate_sweep(s: Scenario, where: str) -> None:
     fields = {f.name: f for f in dataclasses.fields(sec)} if sec is not None else {}
     hints = typing.get_type_hints(type(sec)) if sec is not None else {}
     if key not in fields or not (hints[key] in (int, float) or fields[key].metadata.get("choices")):
-        raise ScenarioError(f"{where}: sweep.parameter = {sw.parameter!r} is not a numeric scenario key or "
-                            f"'detector.source'; use SECTION.KEY with SECTION one of {', '.join(SWEEPABLE)}, "
+        raise ScenarioError(f"{where}: sweep.parameter = {sw.parameter!r} is not a numeric scenario key, "
+                            f"'detector.source' or 'planner.confidence'; use SECTION.KEY with SECTION one of {', '.join(SWEEPABLE)}, "
                             f"e.g. 'parts.fill_ratio'")
     if not sw.values:
         raise ScenarioError(f"{where}: sweep.values is empty; list the levels of {sw.parameter}")

@@ -208,3 +208,41 @@ def test_the_bin_is_shaken_when_nothing_is_reachable_and_the_pick_goes_on(monkey
     rec = pick_session.pick_scene(s, 1, pick_refiner("oracle"), "auto")
     assert rec["shakes"] == pick_session.MAX_SHAKES and len(rec["frames"]) == pick_session.MAX_SHAKES + 1
     assert [p["cause"] for p in rec["picks"]] == ["planning_rejection"]
+
+
+def test_the_planner_ranks_by_the_confidence_the_scenario_names(monkeypatch):
+    """``planner.confidence = "refiner_x_score"``: the refiner's confidence times the proposal's score
+    reaches the planner; the record keeps both factors."""
+    import dataclasses
+
+    from planner.pick_planner import PickPlanner
+    from scenarios import pick_session
+    from scenarios.live_refiner import pick_refiner
+    from scenarios.spec import PlannerSection, load_scenario
+
+    seen = []
+
+    def reject_all(self, candidates, *args, **kwargs):
+        seen.append([c.confidence for c in candidates])
+        return None, []
+
+    monkeypatch.setattr(PickPlanner, "plan", reject_all)
+    monkeypatch.setattr(pick_session, "MAX_SHAKES", 0)  # one image, then the pick is a planning rejection
+    s = dataclasses.replace(load_scenario("sparse"), planner=PlannerSection(confidence="refiner_x_score"))
+    rec = pick_session.pick_scene(s, 1, pick_refiner("icp"), "auto", max_picks=1)
+    rows = rec["frames"][0]["candidates"]
+    conf = np.array([r["refined"]["confidence"] for r in rows])
+    score = np.array([r["coarse"]["score"] for r in rows])
+    assert len(rec["frames"]) == 1 and rec["picks"][0]["cause"] == "planning_rejection"
+    assert len(rows) == len(seen[-1]) > 0 and conf.std() > 0 and score.std() > 0
+    np.testing.assert_allclose(seen[-1], conf * score, rtol=1e-6)
+
+
+def test_none_and_oracle_rank_the_same_in_both_confidence_modes():
+    from scenarios.pick_session import planning_confidence
+
+    conf, score = np.array([0.9, 0.2, 0.5]), np.array([0.3, 0.8, 0.6])
+    for name in ("none", "oracle"):
+        assert np.array_equal(planning_confidence("refiner_x_score", name, conf, score), conf)
+    assert np.array_equal(planning_confidence("refiner", "waveletkan", conf, score), conf)
+    np.testing.assert_allclose(planning_confidence("refiner_x_score", "waveletkan", conf, score), conf * score)

@@ -29,6 +29,7 @@ def test_bundled_scenarios_are_valid():
     (GOOD + "[sensor]\nglobal_dropout = 0.9\n", ["sensor.global_dropout", "0.9", "0 to 0.6"]),
     (GOOD + "[sensor]\nclean = 1\n", ["sensor.clean", "true or false"]),
     (GOOD + "[detector]\nperturbed_rotation_deg = 60\n", ["detector.perturbed_rotation_deg", "60", "0 to 45"]),
+    (GOOD + "[planner]\nconfidence = \"best\"\n", ["planner.confidence", "best", "refiner, refiner_x_score"]),
     ("[bin\n", ["not valid TOML"]),
 ])
 def test_malformed_scenarios_name_file_key_value_and_allowed(text, words):
@@ -76,6 +77,10 @@ def test_sweep_levels_and_bad_sweeps():
     by_source = parse_scenario(text + '\n[sweep]\nparameter = "detector.source"\nvalues = ["detector", "perturbed"]\n',
                                "swept.toml").sweep_levels()
     assert [(v, lv.detector.source) for v, lv in by_source] == [("detector", "detector"), ("perturbed", "perturbed")]
+    by_rank = parse_scenario(text + '\n[sweep]\nparameter = "planner.confidence"\nvalues = ["refiner", "refiner_x_score"]\n',
+                             "swept.toml").sweep_levels()
+    assert [(v, lv.planner.confidence) for v, lv in by_rank] == [("refiner", "refiner"),
+                                                                  ("refiner_x_score", "refiner_x_score")]
     with pytest.raises(ScenarioError, match="detector.source = 'magic' is not allowed; choose one of detector, template"):
         parse_scenario('[parts]\ncount = 2\n[detector]\nsource = "magic"\n', "s.toml")
     for sweep, words in (('parameter = "sensor.clean"\nvalues = [1]', ["sensor.clean", "numeric"]),
