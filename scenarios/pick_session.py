@@ -320,10 +320,10 @@ def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, dept
 
 def planning_confidence(mode: str, refiner_name: str, confidence: np.ndarray, scores) -> np.ndarray:
     """(B,) what the planner ranks the candidates of a frame by (``planner.confidence``): the refiner's
-    confidence (B,), or with ``refiner_x_score`` that times the proposals' scores (B,). The
-    refiners' confidence says whether a correction landed; it was trained on candidates near the
-    truth and cannot tell the detector's flips, which its score does. ``none``'s confidence is the
-    score and ``oracle``'s is 1, so they rank the same in both modes."""
+    confidence (B,), or with ``refiner_x_score`` that times the proposals' scores (B,), the
+    detector's evidence that a pose is in the right basin, which the refiners were not trained to
+    judge (the README measures both). ``none``'s confidence is the score and ``oracle``'s is 1, so
+    they rank the same in both modes."""
     confidence = np.asarray(confidence, float)
     if mode == "refiner" or refiner_name in ("none", "oracle"):
         return confidence

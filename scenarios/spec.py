@@ -299,8 +299,8 @@ def _validate_sweep(s: Scenario, where: str) -> None:
     hints = typing.get_type_hints(type(sec)) if sec is not None else {}
     if key not in fields or not (hints[key] in (int, float) or fields[key].metadata.get("choices")):
         raise ScenarioError(f"{where}: sweep.parameter = {sw.parameter!r} is not a numeric scenario key, "
-                            f"'detector.source' or 'planner.confidence'; use SECTION.KEY with SECTION one of {', '.join(SWEEPABLE)}, "
-                            f"e.g. 'parts.fill_ratio'")
+                            f"'detector.source' or 'planner.confidence'; use SECTION.KEY with SECTION one of "
+                            f"{', '.join(SWEEPABLE)}, e.g. 'parts.fill_ratio'")
     if not sw.values:
         raise ScenarioError(f"{where}: sweep.values is empty; list the levels of {sw.parameter}")
     for v in sw.values:
