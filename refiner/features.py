@@ -85,17 +85,19 @@ class Correspondences(NamedTuple):
     """(B, K, 3) sum_j alpha_ij n_j (not normalised; zero when no normals are given)."""
     nearest_m: torch.Tensor
     """(B, K) distance to the nearest (seen) model point, metres."""
-    within_cover: torch.Tensor
-    """(B, K, Q) bool: observed point i lies within COVER_M of (seen) model point j."""
+    covered: torch.Tensor
+    """(B, Q) bool: (seen) model point j has a valid observed point within COVER_M."""
     seen: torch.Tensor
     """(B, Q) bool: the model points that took part (all when no ``seen`` mask was given)."""
 
 
 def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, hard: bool = False,
-                         seen: torch.Tensor | None = None, q_normals: torch.Tensor | None = None) -> Correspondences:
+                         seen: torch.Tensor | None = None, q_normals: torch.Tensor | None = None,
+                         valid: torch.Tensor | None = None) -> Correspondences:
     """Eq. 2's soft neighbourhood for points p (B, K, 3) against model points q (B, Q, 3) and normals
-    q_normals (B, Q, 3); ``seen`` (B, Q) bool restricts it to those model points, ``hard`` replaces
-    the softmax by the nearest neighbour (the no-soft-correspondence ablation).
+    q_normals (B, Q, 3); ``seen`` (B, Q) bool restricts it to those model points, ``valid`` (B, K)
+    bool says which observed points count for the coverage (all when None), ``hard`` replaces the
+    softmax by the nearest neighbour (the no-soft-correspondence ablation).
 
     The distances carry no gradient (only tau is learned here); softmax_j(-|p_i - q_j|^2 / tau^2)
     does not depend on |p_i|^2, so the logits are built from |q_j|^2 - 2 p_i . q_j in one product.
@@ -107,9 +109,11 @@ def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, 
         partial = torch.baddbmm(q2[:, None, :], p, q.transpose(1, 2), alpha=-2.0)  # |q|^2 - 2 p.q
         p2 = p.pow(2).sum(-1, keepdim=True)
         d2 = partial + p2  # squared distances, m^2 (UNSEEN_M2 more to unseen model points; may round below 0)
-        within_cover = d2 < COVER_M ** 2
+        # a model point is covered when its nearest valid observed point is within COVER_M
+        counted = d2 if valid is None else torch.where(valid[..., None], d2, float("inf"))
+        covered = counted.amin(dim=1) < COVER_M ** 2
         # rounding x + p2 is monotone in x, so this is the row minimum of d2, bit for bit
-        nearest_m = (partial.min(dim=-1).values + p2[..., 0]).clamp_min_(0.0).sqrt_()
+        nearest_m = (partial.amin(dim=-1) + p2[..., 0]).clamp_min_(0.0).sqrt_()
     if hard:
         alpha = torch.nn.functional.one_hot(d2.clamp_min_(0.0).argmin(dim=-1), q.shape[1]).to(p.dtype)
     else:
@@ -117,7 +121,7 @@ def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, 
     qn = torch.cat([q, q_normals if q_normals is not None else torch.zeros_like(q)], dim=-1)
     target = alpha @ qn
     seen = torch.ones(q.shape[:2], dtype=torch.bool) if seen is None else seen
-    return Correspondences(alpha, target[..., :3], target[..., 3:], nearest_m, within_cover, seen)
+    return Correspondences(alpha, target[..., :3], target[..., 3:], nearest_m, covered, seen)
 
 
 def inlier_weight(d_m: torch.Tensor, tau_m: torch.Tensor) -> torch.Tensor:
@@ -139,7 +143,8 @@ def normal_agreement(normals: torch.Tensor, corr: Correspondences) -> torch.Tens
 def point_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False) -> tuple[torch.Tensor, Correspondences]:
     """(per-point features (B, K, POINT_FEATURES), zero where not valid; the correspondences)."""
     r = c.radius_m[:, None, None]
-    corr = soft_correspondences(c.points, c.model_points, tau_m, hard, seen=facing_camera(c), q_normals=c.model_normals)
+    corr = soft_correspondences(c.points, c.model_points, tau_m, hard, seen=facing_camera(c), q_normals=c.model_normals,
+                                valid=c.valid)
     resid = corr.target - c.points
     colour_med = weighted_mean(c.rgb, c.valid.to(c.rgb.dtype))
     colour_res = (c.rgb - colour_med[:, None]).norm(dim=-1, keepdim=True)
@@ -182,8 +187,7 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     mean_conf = weighted_mean(c.confidence[..., None], c.valid.to(f.dtype))
     # model side: the share of camera-facing model points with an observed point within COVER_M
     facing = corr.seen.to(f.dtype)  # the camera-facing model points (point_features' mask)
-    # (B, Q) whether any valid point is within COVER_M: a product of 0/1 values counts them exactly
-    covered = (torch.bmm(c.valid.to(f.dtype)[:, None, :], corr.within_cover.to(f.dtype))[:, 0] > 0).to(f.dtype)
+    covered = corr.covered.to(f.dtype)
     coverage = (covered * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
     # the point-to-plane normal equations of the soft correspondences, for the local update
     # [Exp(w) | d] that moves the model onto the observation: J_i = [q_i x n_i, n_i] (q_i ~ p_i),
