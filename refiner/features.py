@@ -163,6 +163,32 @@ def pooling_weights(c: CandidateInputs, corr: Correspondences, tau_m: torch.Tens
     return w
 
 
+def trimmed_correspondence(f: torch.Tensor, w: torch.Tensor, valid: torch.Tensor):
+    """(q80 (B, 1), trimming weights (B, K), trimmed means (B, 4)) of the per-point features f
+    (B, K, POINT_FEATURES) and pooling weights w (B, K): the points at or below the 80th percentile
+    of |residual| keep their weight; the means are of the residual (3) and its norm, radius units."""
+    res = f[..., -1]  # |residual| / radius
+    q80 = torch.nanquantile(torch.where(valid, res, torch.full_like(res, float("nan"))), 0.8, dim=1,
+                            keepdim=True).nan_to_num(0.0)
+    trim_w = w * (res <= q80).to(f.dtype)
+    return q80, trim_w, weighted_mean(f[..., 9:13], trim_w)
+
+
+def model_coverage(corr: Correspondences, dtype: torch.dtype) -> torch.Tensor:
+    """(B, 1) the share of camera-facing model points with a valid observed point within COVER_M."""
+    facing = corr.seen.to(dtype)  # the camera-facing model points (point_features' mask)
+    return (corr.covered.to(dtype) * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
+
+
+def swap_statistics(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
+                    confidence_weighted: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """(trimmed mean |residual| (B,), model coverage (B,)): the two pooled features the
+    instance-swap safeguard compares, equal to those of :func:`pooled_features`, without the rest."""
+    f, corr = point_features(c, tau_m, hard)
+    _, _, trimmed = trimmed_correspondence(f, pooling_weights(c, corr, tau_m, confidence_weighted), c.valid)
+    return trimmed[:, 3], model_coverage(corr, f.dtype)[:, 0]
+
+
 def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
                     confidence_weighted: bool = True, point_f: tuple | None = None,
                     weights: torch.Tensor | None = None) -> torch.Tensor:
@@ -174,21 +200,14 @@ def pooled_features(c: CandidateInputs, tau_m: torch.Tensor, hard: bool = False,
     w = pooling_weights(c, corr, tau_m, confidence_weighted) if weights is None else weights
     mean = weighted_mean(f, w)
     std = weighted_mean((f - mean[:, None]).pow(2), w).clamp_min(1e-12).sqrt()
-    res = f[..., -1]  # |residual| / radius
-    big = torch.full_like(res, float("nan"))
-    res_valid = torch.where(c.valid, res, big)
-    q80 = torch.nanquantile(res_valid, 0.8, dim=1, keepdim=True).nan_to_num(0.0)
-    q90 = torch.nanquantile(res_valid, 0.9, dim=1).nan_to_num(0.0)
+    big = torch.full_like(f[..., -1], float("nan"))
+    q80, trim_w, trimmed = trimmed_correspondence(f, w, c.valid)
+    q90 = torch.nanquantile(torch.where(c.valid, f[..., -1], big), 0.9, dim=1).nan_to_num(0.0)
     near = torch.where(c.valid, f[..., 8], big)
     near90 = torch.nanquantile(near, 0.9, dim=1).nan_to_num(0.0)
-    trim_w = w * (res <= q80).to(f.dtype)
-    trimmed = weighted_mean(f[..., 9:13], trim_w)
     support = c.valid.to(f.dtype).mean(1, keepdim=True)
     mean_conf = weighted_mean(c.confidence[..., None], c.valid.to(f.dtype))
-    # model side: the share of camera-facing model points with an observed point within COVER_M
-    facing = corr.seen.to(f.dtype)  # the camera-facing model points (point_features' mask)
-    covered = corr.covered.to(f.dtype)
-    coverage = (covered * facing).sum(1, keepdim=True) / facing.sum(1, keepdim=True).clamp_min(1.0)
+    coverage = model_coverage(corr, f.dtype)
     # the point-to-plane normal equations of the soft correspondences, for the local update
     # [Exp(w) | d] that moves the model onto the observation: J_i = [q_i x n_i, n_i] (q_i ~ p_i),
     # e_i = (p_i - q_i) . n_i, in radius units; b = sum w J e, JtJ, and one damped Gauss-Newton step

@@ -71,18 +71,20 @@ def refine_scene(net, obs: SceneObservation, T0_cam: np.ndarray, models: list, p
                                           segments=segments)
         sec["crop"] += time.perf_counter() - t
         t = time.perf_counter()
+        if k == passes:  # the last crop only checks the safeguard
+            last = net.swap_statistics(inputs)
+            sec["features"] += time.perf_counter() - t
+            break
         feats = net.features(inputs, context)
         sec["features"] += time.perf_counter() - t
         if first is None:
             first = _stats(feats["pooled"])
-        if k == passes:  # the last crop only checks the safeguard
-            break
         t = time.perf_counter()
         xi, conf = net.head(feats)
         T = apply_local_update(T, xi)
         sec["network"] += time.perf_counter() - t
     res0, cov0 = first
-    res1, cov1 = _stats(feats["pooled"])
+    res1, cov1 = last
     rejected = (res1 > swap_residual_ratio * res0 + 1e-3) & (cov1 <= cov0)
     rejected |= ~torch.isfinite(T).flatten(1).all(dim=1) | ~torch.isfinite(conf)  # never return a NaN pose
     T = torch.where(rejected[:, None, None], T0, T)

@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from refiner.features import (POINT_FEATURES, POOLED_FEATURES, CandidateInputs, point_features, pooled_features,
-                               pooling_weights, weighted_mean)
+                               pooling_weights, swap_statistics, weighted_mean)
 from refiner.inputs import CONTEXT_FEATURES
 from refiner.se3_update import XI_MAX, bounded_residual
 from refiner.wavelet_kan import ResidualNorm, WaveletKANLayer
@@ -133,6 +133,11 @@ class RefinerNet(nn.Module):
         pooled = pooled_features(inputs, self.tau_m, hard=hard, point_f=(f, corr), weights=w)
         return {"points": f, "valid": inputs.valid, "pooled": pooled, "radius_m": inputs.radius_m, "weights": w,
                 "context": context if c.context else torch.zeros_like(context)}
+
+    def swap_statistics(self, inputs: CandidateInputs) -> tuple[torch.Tensor, torch.Tensor]:
+        """(trimmed |residual| (B,), model coverage (B,)) as in :meth:`features`' pooled vector, alone."""
+        c = self.cfg
+        return swap_statistics(inputs, self.tau_m, not c.soft_corr, c.soft_corr)
 
     def pooled_embedding(self, feats: dict) -> torch.Tensor:
         """(B, 2 * point_width): the per-point WaveletKAN embedding, weighted mean and max over valid points."""

@@ -231,3 +231,23 @@ def test_model_side_coverage_counts_only_valid_points_near_facing_model_points()
                 for j in range(Q) if facing[b, j]]
         assert 0 < sum(near) < len(near)
         assert abs(float(got[b]) - sum(near) / len(near)) < 1e-6
+
+
+def test_swap_statistics_are_the_pooled_features_they_stand_for():
+    from refiner.features import swap_statistics
+    from refiner.inference import COVERAGE, TRIMMED_RESIDUAL
+
+    gen = torch.Generator().manual_seed(11)
+    B, K, Q = 4, 50, 70
+    q = torch.rand(B, Q, 3, generator=gen) * 0.04 - 0.02
+    nq = torch.nn.functional.normalize(torch.randn(B, Q, 3, generator=gen), dim=-1)
+    p = q[:, :K] + torch.randn(B, K, 3, generator=gen) * 0.003
+    c = CandidateInputs(points=p, valid=torch.rand(B, K, generator=gen) < 0.8, normals=nq[:, :K],
+                        confidence=torch.rand(B, K, generator=gen), rgb=torch.rand(B, K, 3, generator=gen),
+                        model_points=q, model_normals=nq, radius_m=torch.full((B,), 0.03),
+                        camera_local=torch.tensor([0.0, 0.0, -0.6]).expand(B, 3))
+    for hard, weighted in ((False, True), (True, False)):
+        pooled = pooled_features(c, torch.tensor(0.004), hard, weighted)
+        residual, coverage = swap_statistics(c, torch.tensor(0.004), hard, weighted)
+        assert torch.equal(residual, pooled[:, TRIMMED_RESIDUAL]) and torch.equal(coverage, pooled[:, COVERAGE])
+        assert (residual > 0).all() and ((coverage > 0) & (coverage < 1)).all()

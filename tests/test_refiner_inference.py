@@ -20,6 +20,9 @@ class ScriptedHead(torch.nn.Module):
     def features(self, inputs, context):
         return self.inner.features(inputs, context)
 
+    def swap_statistics(self, inputs):
+        return self.inner.swap_statistics(inputs)
+
     def head(self, feats):
         return self.xi, torch.full((len(self.xi),), 0.9)
 
