@@ -97,17 +97,11 @@ def seen_model_points_batch(models: list, camera_local: np.ndarray, q: int) -> t
         m = models[rows[0]]
         d = (camera_local[rows][:, None, :] - m.points_m[None]) * m.normals[None]
         facing = d[..., 0] + d[..., 1] + d[..., 2] > 0  # numpy's sum over a length-3 axis, written out
-        counts = facing.sum(axis=1)
-        full = counts >= q
-        if full.any():  # even_subset of every row at once: the q evenly spaced facing samples
-            facing_cols = np.nonzero(facing[full])[1]
-            starts = np.cumsum(counts[full]) - counts[full]
-            picks = facing_cols[starts[:, None] + np.linspace(0, counts[full] - 1, q, axis=-1).astype(int)]
-            for b, s in zip(np.asarray(rows)[full], picks):
-                sel[b] = s
-        for b, f in zip(np.asarray(rows)[~full], facing[~full]):
+        for b, f in zip(rows, facing):
             s = even_subset(np.flatnonzero(f), q)
-            sel[b] = np.concatenate([s, even_subset(np.flatnonzero(~f), q - len(s))])
+            if len(s) < q:
+                s = np.concatenate([s, even_subset(np.flatnonzero(~f), q - len(s))])
+            sel[b] = s
     if not models:
         return np.zeros((0, q, 3)), np.zeros((0, q, 3))
     return (np.stack([m.points_m[s] for m, s in zip(models, sel)]),
