@@ -211,24 +211,29 @@ def test_crop_draws_are_one_randperm_per_full_box_in_candidate_order():
     assert full >= 2 and (~crops.valid).any()  # both kinds of box occur
 
 
+def _noisy_patch(seed: int, B: int, K: int, Q: int, noise_m: float, valid_share: float) -> CandidateInputs:
+    """B candidates whose K observed points are model points (of Q, in a 4 cm cube) plus noise."""
+    gen = torch.Generator().manual_seed(seed)
+    q = torch.rand(B, Q, 3, generator=gen) * 0.04 - 0.02
+    nq = torch.nn.functional.normalize(torch.randn(B, Q, 3, generator=gen), dim=-1)
+    p = q[:, :K] + torch.randn(B, K, 3, generator=gen) * noise_m
+    return CandidateInputs(points=p, valid=torch.rand(B, K, generator=gen) < valid_share, normals=nq[:, :K],
+                           confidence=torch.rand(B, K, generator=gen), rgb=torch.rand(B, K, 3, generator=gen),
+                           model_points=q, model_normals=nq, radius_m=torch.full((B,), 0.03),
+                           camera_local=torch.tensor([0.0, 0.0, -0.6]).expand(B, 3))
+
+
 def test_model_side_coverage_counts_only_valid_points_near_facing_model_points():
     from refiner.features import COVER_M, facing_camera
     from refiner.inference import COVERAGE
 
-    gen = torch.Generator().manual_seed(8)
-    B, K, Q = 3, 40, 60
-    q = torch.rand(B, Q, 3, generator=gen) * 0.04 - 0.02
-    nq = torch.nn.functional.normalize(torch.randn(B, Q, 3, generator=gen), dim=-1)
-    p = q[:, :K] + torch.randn(B, K, 3, generator=gen) * 0.002
-    valid = torch.rand(B, K, generator=gen) < 0.7
-    c = CandidateInputs(points=p, valid=valid, normals=nq[:, :K], confidence=torch.ones(B, K),
-                        rgb=torch.full((B, K, 3), 0.5), model_points=q, model_normals=nq,
-                        radius_m=torch.full((B,), 0.03), camera_local=torch.tensor([0.0, 0.0, -0.6]).expand(B, 3))
+    c = _noisy_patch(8, 3, 40, 60, 0.002, 0.7)
+    p, q, valid = c.points, c.model_points, c.valid
     got = pooled_features(c, torch.tensor(0.005))[:, COVERAGE]
     facing = facing_camera(c)
-    for b in range(B):
-        near = [any(valid[b, i] and float((p[b, i] - q[b, j]).norm()) < COVER_M for i in range(K))
-                for j in range(Q) if facing[b, j]]
+    for b in range(len(p)):
+        near = [any(valid[b, i] and float((p[b, i] - q[b, j]).norm()) < COVER_M for i in range(p.shape[1]))
+                for j in range(q.shape[1]) if facing[b, j]]
         assert 0 < sum(near) < len(near)
         assert abs(float(got[b]) - sum(near) / len(near)) < 1e-6
 
@@ -237,15 +242,7 @@ def test_swap_statistics_are_the_pooled_features_they_stand_for():
     from refiner.features import swap_statistics
     from refiner.inference import COVERAGE, TRIMMED_RESIDUAL
 
-    gen = torch.Generator().manual_seed(11)
-    B, K, Q = 4, 50, 70
-    q = torch.rand(B, Q, 3, generator=gen) * 0.04 - 0.02
-    nq = torch.nn.functional.normalize(torch.randn(B, Q, 3, generator=gen), dim=-1)
-    p = q[:, :K] + torch.randn(B, K, 3, generator=gen) * 0.003
-    c = CandidateInputs(points=p, valid=torch.rand(B, K, generator=gen) < 0.8, normals=nq[:, :K],
-                        confidence=torch.rand(B, K, generator=gen), rgb=torch.rand(B, K, 3, generator=gen),
-                        model_points=q, model_normals=nq, radius_m=torch.full((B,), 0.03),
-                        camera_local=torch.tensor([0.0, 0.0, -0.6]).expand(B, 3))
+    c = _noisy_patch(11, 4, 50, 70, 0.003, 0.8)
     for hard, weighted in ((False, True), (True, False)):
         pooled = pooled_features(c, torch.tensor(0.004), hard, weighted)
         residual, coverage = swap_statistics(c, torch.tensor(0.004), hard, weighted)
