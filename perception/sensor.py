@@ -167,12 +167,12 @@ def _depth_edges(z: np.ndarray, valid: np.ndarray, threshold_m: float):
 def _blobs(rng: np.random.Generator, where: np.ndarray, share: float, sigma_px: float) -> np.ndarray:
     """(H, W) bool: ``share`` of the pixels in ``where`` (H, W) bool, in blobs of Gaussian correlation
     length ``sigma_px`` (a blurred uniform field above its quantile); independent pixels at 0."""
-    field = rng.random(where.shape)
+    field = rng.random(where.shape)  # drawn in every case, so later draws do not depend on ``where``
     if sigma_px <= 0:
         return where & (field < share)
-    blobs = cv2.GaussianBlur(field.astype(np.float32), (0, 0), sigma_px)
     if not where.any():
         return np.zeros(where.shape, bool)
+    blobs = cv2.GaussianBlur(field.astype(np.float32), (0, 0), sigma_px)
     return where & (blobs >= np.quantile(blobs[where], 1.0 - share))
 
 

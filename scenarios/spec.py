@@ -289,6 +289,12 @@ def _validate(s: Scenario, where: str) -> None:
 SWEEPABLE = ("bin", "parts", "camera", "sensor", "detector", "planner")
 
 
+def _choice_keys() -> list[str]:
+    """The sweepable SECTION.KEY names whose levels are strings (keys with a fixed set of choices)."""
+    sections = typing.get_type_hints(Scenario)
+    return [f"{name}.{f.name}" for name in SWEEPABLE for f in dataclasses.fields(sections[name]) if f.metadata.get("choices")]
+
+
 def _validate_sweep(s: Scenario, where: str) -> None:
     sw = s.sweep
     if not sw.parameter and not sw.values:
@@ -298,8 +304,9 @@ def _validate_sweep(s: Scenario, where: str) -> None:
     fields = {f.name: f for f in dataclasses.fields(sec)} if sec is not None else {}
     hints = typing.get_type_hints(type(sec)) if sec is not None else {}
     if key not in fields or not (hints[key] in (int, float) or fields[key].metadata.get("choices")):
+        *others, last = [repr(k) for k in _choice_keys()]
         raise ScenarioError(f"{where}: sweep.parameter = {sw.parameter!r} is not a numeric scenario key, "
-                            f"'detector.source' or 'planner.confidence'; use SECTION.KEY with SECTION one of "
+                            f"{', '.join(others)} or {last}; use SECTION.KEY with SECTION one of "
                             f"{', '.join(SWEEPABLE)}, e.g. 'parts.fill_ratio'")
     if not sw.values:
         raise ScenarioError(f"{where}: sweep.values is empty; list the levels of {sw.parameter}")
