@@ -4,7 +4,7 @@ Library: scipy (``scipy.optimize.least_squares`` with ``loss='huber'`` for the r
 ``scipy.spatial.cKDTree`` for correspondences) — already a dependency, well kept, and it gives the
 robust kernel and a trust-region solver without hand-written Gauss-Newton. (Open3D would be the
 usual choice but is not among the project's dependencies.) Tuned for parts of 2-8 cm: Huber scale
-2 mm, correspondences within 10 mm, 8 re-association rounds.
+2 mm, correspondences from 20 mm down to 4 mm over 8 re-association rounds, the closest 95 % kept.
 
 Each candidate's observed points (those of its image segment, when it has one) are cropped in an
 oriented box around T0 and expressed in the candidate frame, as for the learned refiners; ICP finds the model-frame motion S that maps them
@@ -21,8 +21,13 @@ HUBER_SCALE_M = 0.002
 CORRESPONDENCE_SCHEDULE_M = (0.02, 0.015, 0.01, 0.008, 0.006, 0.005, 0.004, 0.004)
 """Largest point-to-model distance of a correspondence, per re-association round (coarse to fine)."""
 MAX_POINTS = 400
-TRIM = 0.8
-"""Each round keeps the closest 80 % of the correspondences (clutter in the crop)."""
+TRIM = 0.95
+"""Each round keeps the closest 95 % of the correspondences (the worst leaked points). The distance
+gate of the schedule and the Huber kernel already discount clutter; trimming deeper drops the points
+that pin a partial view's in-plane motion and rotation (its edges, the far ends of a part: they are
+the farthest while the pose is off), and leaves the fit sliding on the flat faces. 0.8 (the
+baseline before the twenty-ninth session) gave te / re medians of 6.92 mm / 1.89 degrees from
+perturbed proposals, 0.95 4.05 mm / 1.78 (5 dense scenes of seed 100, see the README)."""
 MAX_STEP_M, MAX_STEP_RAD = 0.02, np.radians(15.0)
 """A correction larger than this is a divergence: the candidate keeps T0, with confidence 0."""
 
