@@ -32,8 +32,7 @@ def test_icp_recovers_a_small_perturbation_and_keeps_a_good_pose():
 def test_icp_turns_partly_occluded_parts_back():
     """Thin parts seen in part (a neighbour hides the points beyond a vertical plane near their
     centre), 0.7 mm depth noise, 5 degrees and 3 mm off: the median rotation error after ICP is below
-    0.75 degrees (0.58 with the shipped 95 % trimming; 80 % trimming, which drops the edges that pin
-    the turn, leaves 0.95)."""
+    0.75 degrees (0.58 with the shipped 95 % trimming; 80 % trimming leaves 0.95)."""
     rng = np.random.default_rng(0)
     errors = []
     for name in ("l_bracket", "c_clamp", "w_clip"):
