@@ -23,9 +23,10 @@ CORRESPONDENCE_SCHEDULE_M = (0.02, 0.015, 0.01, 0.008, 0.006, 0.005, 0.004, 0.00
 MAX_POINTS = 400
 TRIM = 0.95
 """Each round keeps the closest 95 % of the correspondences. The schedule's distance gate and the
-Huber kernel already discount clutter, and deeper trimming fitted worse: 0.8 (the baseline before the twenty-ninth session) left te / re medians of
-6.92 mm / 1.89 degrees on perturbed proposals where 0.95 leaves 4.05 mm / 1.78 (5 dense scenes of
-seed 100, see the README), and partly occluded thin parts turned less far back (tests/test_icp.py)."""
+Huber kernel already discount clutter, and deeper trimming fitted worse: 0.8 (the baseline before
+the twenty-ninth session) left te / re medians of 6.92 mm / 1.89 degrees on perturbed proposals
+where 0.95 leaves 4.05 mm / 1.78 (5 dense scenes of seed 100, see the README), and partly occluded
+thin parts turned less far back (tests/test_icp.py)."""
 MAX_STEP_M, MAX_STEP_RAD = 0.02, np.radians(15.0)
 """A correction larger than this is a divergence: the candidate keeps T0, with confidence 0."""
 
