@@ -108,14 +108,15 @@ def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, 
             q2 = q2 + (~seen).to(q.dtype) * UNSEEN_M2
         partial = torch.baddbmm(q2[:, None, :], p, q.transpose(1, 2), alpha=-2.0)  # |q|^2 - 2 p.q
         p2 = p.pow(2).sum(-1, keepdim=True)
-        d2 = partial + p2  # squared distances, m^2 (UNSEEN_M2 more to unseen model points; may round below 0)
-        # a model point is covered when its nearest valid observed point is within COVER_M
-        counted = d2 if valid is None else torch.where(valid[..., None], d2, float("inf"))
-        covered = counted.amin(dim=1) < COVER_M ** 2
-        # rounding x + p2 is monotone in x, so this is the row minimum of d2, bit for bit
+        # a model point is covered when its nearest valid observed point is within COVER_M; the
+        # squared distances partial + p2 (m^2, UNSEEN_M2 more to unseen model points) count only
+        # from valid points, whose p2 an invalid one's infinity replaces (one pass, not two)
+        p2_counted = p2 if valid is None else torch.where(valid[..., None], p2, float("inf"))
+        covered = (partial + p2_counted).amin(dim=1) < COVER_M ** 2
+        # rounding x + p2 is monotone in x, so this is the row minimum of partial + p2, bit for bit
         nearest_m = (partial.amin(dim=-1) + p2[..., 0]).clamp_min_(0.0).sqrt_()
     if hard:
-        alpha = torch.nn.functional.one_hot(d2.clamp_min_(0.0).argmin(dim=-1), q.shape[1]).to(p.dtype)
+        alpha = torch.nn.functional.one_hot((partial + p2).clamp_min_(0.0).argmin(dim=-1), q.shape[1]).to(p.dtype)
     else:
         alpha = torch.softmax(partial * (-1.0 / tau_m.pow(2)), dim=-1)
     qn = torch.cat([q, q_normals if q_normals is not None else torch.zeros_like(q)], dim=-1)

@@ -77,8 +77,6 @@ def cmd_export_bop(args) -> int:
     from scenarios.spec import load_scenario
 
     s = load_scenario(args.scenario)
-    if args.scenes < 1:
-        raise UsageError(f"--scenes must be at least 1, not {args.scenes}")
     out = Path(args.out)
     write_models(out)
     progress = _progress(args.scenes, "scenes")
@@ -149,8 +147,6 @@ def cmd_train(args) -> int:
     if args.data:
         datasets = [Path(d) for d in args.data.split(",")]
     else:
-        if args.scenes < 1:
-            raise UsageError(f"--scenes must be at least 1, not {args.scenes}")
         progress = _progress(args.scenes, "simulated scenes")
         datasets = [generated_dataset(args.scenario, args.scenes, args.seed, progress=progress)]
         progress.close()
@@ -256,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("export-bop", help="write scenes as a BOP-format dataset")
     p.add_argument("scenario")
-    p.add_argument("--scenes", type=int, default=10)
+    p.add_argument("--scenes", type=count_value, default=10)
     p.add_argument("--seed", type=seed_value, default=0)
     p.add_argument("--out", required=True)
     p.add_argument("--clean", action="store_true", help="store noise-free depth and RGB")
@@ -278,7 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a learned refiner on simulated scenes; writes a checkpoint")
     p.add_argument("--refiner", default="waveletkan", help="waveletkan, waveletkan-no-*, waveletkan-compact, "
                                                             "waveletkan-points, mlp or transformer")
-    p.add_argument("--scenes", type=int, default=150, help="simulated training scenes (cached; default 150)")
+    p.add_argument("--scenes", type=count_value, default=150, help="simulated training scenes (cached; default 150)")
     p.add_argument("--scenario", default="training", help="the training scenario (seen parts only)")
     p.add_argument("--data", default=None, help="instead of --scenes: comma-separated BOP dataset folders")
     p.add_argument("--epochs", type=count_value, default=10)
@@ -318,10 +314,10 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--refiner", default="none")
         else:
             p.add_argument("--refiners", required=True, help="comma-separated, e.g. none,oracle")
-        p.add_argument("--scenes", type=int, default=10)
+        p.add_argument("--scenes", type=count_value, default=10)
         p.add_argument("--seed", type=seed_value, default=0)
         p.add_argument("--out", required=True)
-        p.add_argument("--workers", type=int, default=1)
+        p.add_argument("--workers", type=count_value, default=1)
         p.add_argument("--backend", default="local", help="local (process pool) or ray (pip install -e '.[ray]')")
         p.add_argument("--ray-address", default=None, help="an existing Ray cluster (default: start a local one)")
         p.add_argument("--tool", default="auto")
@@ -330,9 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the main job on defaults: a short refiner comparison and its report")
     p.add_argument("--scenario", default="sparse")
-    p.add_argument("--scenes", type=int, default=3)
+    p.add_argument("--scenes", type=count_value, default=3)
     p.add_argument("--seed", type=seed_value, default=0)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=count_value, default=2)
     p.add_argument("--out", default="out/demo")
     p.set_defaults(func=cmd_demo)
 

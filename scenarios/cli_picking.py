@@ -57,8 +57,6 @@ def _campaign(args, refiners: list[str]) -> int:
 
     if args.tool not in TOOLS:
         raise UsageError(f"unknown tool {args.tool!r}; available: {', '.join(TOOLS)}")
-    if args.scenes < 1 or args.workers < 1:
-        raise UsageError("--scenes and --workers must be at least 1")
     spec = CampaignSpec(args.scenario, tuple(refiners), args.scenes, args.seed, args.tool, args.max_picks)
     bar = _progress(args.scenes * len(refiners), "scene")
     store = run_campaign(spec, Path(args.out), workers=args.workers, progress=bar,

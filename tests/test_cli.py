@@ -64,7 +64,10 @@ def test_bench_pick_times_a_pick_by_stage_and_execute_phase():
 def test_a_negative_seed_zero_counts_and_zero_epochs_are_refused_by_name(tmp_path):
     r = run("pick", "sparse", "--seed", "-1")
     assert r.returncode == 2 and "a seed is a non-negative integer, not '-1'" in r.stderr and "Traceback" not in r.stderr
-    for args in (("pick", "sparse", "--max-picks", "-1"), ("bench", "pick", "--picks", "0"), ("bench", "scene", "--repeats", "0")):
+    for args in (("pick", "sparse", "--max-picks", "-1"), ("bench", "pick", "--picks", "0"), ("bench", "scene", "--repeats", "0"),
+                 ("demo", "--scenes", "0"), ("demo", "--workers", "0"), ("export-bop", "sparse", "--scenes", "0", "--out", "x"),
+                 ("run", "sparse", "--scenes", "0", "--out", "x"), ("compare", "sparse", "--refiners", "none", "--workers", "-2",
+                                                                    "--out", "x")):
         r = run(*args)
         assert r.returncode == 2 and "a count is a positive integer" in r.stderr and "Traceback" not in r.stderr
     r = run("train", "--refiner", "mlp", "--data", str(tmp_path), "--epochs", "0", "--out", str(tmp_path / "x.pt"))
