@@ -108,9 +108,9 @@ def soft_correspondences(p: torch.Tensor, q: torch.Tensor, tau_m: torch.Tensor, 
             q2 = q2 + (~seen).to(q.dtype) * UNSEEN_M2
         partial = torch.baddbmm(q2[:, None, :], p, q.transpose(1, 2), alpha=-2.0)  # |q|^2 - 2 p.q
         p2 = p.pow(2).sum(-1, keepdim=True)
-        # a model point is covered when its nearest valid observed point is within COVER_M; the
-        # squared distances partial + p2 (m^2, UNSEEN_M2 more to unseen model points) count only
-        # from valid points, whose p2 an invalid one's infinity replaces (one pass, not two)
+        # a model point is covered when its nearest valid observed point is within COVER_M: the
+        # squared distances partial + p2 (m^2; UNSEEN_M2 more to unseen model points), an invalid
+        # point's p2 set to infinity so that it never counts (a (B, K, 1) mask, not a (B, K, Q) one)
         p2_counted = p2 if valid is None else torch.where(valid[..., None], p2, float("inf"))
         covered = (partial + p2_counted).amin(dim=1) < COVER_M ** 2
         # rounding x + p2 is monotone in x, so this is the row minimum of partial + p2, bit for bit
