@@ -83,10 +83,31 @@ def _frame_z(z: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def _ring_seals(p, body, centres: np.ndarray, R: np.ndarray, ring: np.ndarray, params: SuctionParams):
+    """(seals (N,) bool, spread (N,) m) of a rim ring (K, 3), cup frame, at cup poses (R (N, 3, 3), the
+    z column into the surface, and centres (N, 3), part frame): every ray of the ring hits the part
+    within the seal test's flatness and normal tolerances (SEAL_MARGIN of them)."""
+    rim = centres[:, None, :] + np.einsum("nij,kj->nki", R, ring)             # (N, K, 3)
+    back = 0.02
+    starts = rim - back * R[:, None, :, 2]
+    ends = rim + back * R[:, None, :, 2]
+    ids, frac, _, hn = _ray_hits(p, body, starts.reshape(-1, 3), ends.reshape(-1, 3))
+    K = len(ring)
+    ids, frac, hn = ids.reshape(-1, K), frac.reshape(-1, K), hn.reshape(-1, K, 3)
+    d = (frac * 2 * back) - back
+    spread = d.max(axis=1) - d.min(axis=1)
+    cos_n = -np.einsum("nkj,nj->nk", hn, R[:, :, 2])
+    seals = (ids == body).all(axis=1) & (spread <= SEAL_MARGIN * params.flatness_tol_m) & \
+        (cos_n >= np.cos(np.radians(SEAL_MARGIN * params.normal_tol_deg))).all(axis=1)
+    return seals, spread
+
+
 def suction_grasps(model: PartModel, p, body, geometry: ToolGeometry, params: SuctionParams,
-                   n_samples: int = 600) -> list[Grasp]:
+                   n_samples: int = 600, offset_m: float = 0.0) -> list[Grasp]:
     """Cup poses on flat patches: a rim ring of rays must all hit the part within the flatness and
-    normal tolerances of the cell's seal test, and the part's weight must be held (force and torque)."""
+    normal tolerances of the cell's seal test, and the part's weight must be held (force and torque).
+    With ``offset_m`` > 0 the ring must also seal moved that far along +-x and +-y of the cup face:
+    a margin for a cup that lands off the planned point by a pose error of that size."""
     pts, nrm = _surface_samples(model, n_samples, seed=1)
     r = geometry.cup_radius_m * 0.9
     ang = np.linspace(0, 2 * np.pi, params.rim_points, endpoint=False)
@@ -95,25 +116,16 @@ def suction_grasps(model: PartModel, p, body, geometry: ToolGeometry, params: Su
     if weight_n > params.vacuum_force_n:
         return []
     R = np.array([_frame_z(-n, np.array([1.0, 0.0, 0.0])) for n in nrm])  # cup z into the surface
-    rim = pts[:, None, :] + np.einsum("nij,kj->nki", R, ring)             # (N, K, 3)
-    back = 0.02
-    starts = rim - back * R[:, None, :, 2]
-    ends = rim + back * R[:, None, :, 2]
-    ids, frac, _, hn = _ray_hits(p, body, starts.reshape(-1, 3), ends.reshape(-1, 3))
-    K = params.rim_points
-    ids, frac, hn = ids.reshape(-1, K), frac.reshape(-1, K), hn.reshape(-1, K, 3)
-    d = (frac * 2 * back) - back
-    spread = d.max(axis=1) - d.min(axis=1)
-    cos_n = -np.einsum("nkj,nj->nk", hn, R[:, :, 2])
-    tol_m = SEAL_MARGIN * params.flatness_tol_m
-    ok = (ids == body).all(axis=1) & (spread <= tol_m) & \
-         (cos_n >= np.cos(np.radians(SEAL_MARGIN * params.normal_tol_deg))).all(axis=1)
+    ok, spread = _ring_seals(p, body, pts, R, ring, params)
+    for shift in (offset_m * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]]) if offset_m > 0 else ()):
+        ok &= _ring_seals(p, body, pts, R, ring + shift, params)[0]
     # the cup axis hangs vertical while lifting: the weight acts along it, offset by the COM's
     # distance from the axis line
     lever_m = np.linalg.norm(np.cross(-pts, R[:, :, 2]), axis=1)
     capacity = params.vacuum_force_n * geometry.cup_radius_m * TORQUE_ARM_FRACTION
     moment = model.mass_kg * GRAVITY_M_S2 * lever_m
     ok &= moment <= capacity
+    tol_m = SEAL_MARGIN * params.flatness_tol_m
     quality = (1 - spread / tol_m) * 0.5 + (1 - moment / capacity) * 0.5
     return [Grasp("suction", make_T(R[i], pts[i]), float(np.clip(quality[i], 0, 1))) for i in np.flatnonzero(ok)]
 
@@ -161,9 +173,10 @@ def _dedupe(grasps: list[Grasp], min_dist_m: float, limit: int) -> list[Grasp]:
     return kept
 
 
-def _cache_key(model: PartModel, tool: str, geometry: ToolGeometry) -> str:
+def _cache_key(model: PartModel, tool: str, geometry: ToolGeometry, seal_offset_m: float = 0.0) -> str:
+    extra = [round(seal_offset_m, 9)] if seal_offset_m else []  # the keys without an offset stay as they were
     blob = json.dumps([CACHE_VERSION, model.content_hash, tool, dataclasses.asdict(geometry),
-                       dataclasses.asdict(SuctionParams()), dataclasses.asdict(JawParams())], default=float)
+                       dataclasses.asdict(SuctionParams()), dataclasses.asdict(JawParams()), *extra], default=float)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -172,11 +185,17 @@ _LOADED: dict = {}
 for every candidate of every image)."""
 
 
-def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeometry()) -> list[Grasp]:
-    """The grasps of ``model`` for ``tool`` ('suction' or 'jaw'), best first; cached on disk."""
+def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeometry(),
+                seal_offset_m: float = 0.0) -> list[Grasp]:
+    """The grasps of ``model`` for ``tool`` ('suction' or 'jaw'), best first; cached on disk.
+    ``seal_offset_m``: suction grasps must also seal with the cup that far off (see
+    :func:`suction_grasps`); the jaw's grasps do not depend on it."""
     if tool not in ("suction", "jaw"):
         raise ValueError(f"unknown tool {tool!r}; available: suction, jaw")
-    path = cache_dir("grasps") / f"{model.name}-{tool}-{_cache_key(model, tool, geometry)}.npz"
+    if seal_offset_m < 0:
+        raise ValueError(f"a seal offset is a distance >= 0 m, not {seal_offset_m}")
+    seal_offset_m = seal_offset_m if tool == "suction" else 0.0
+    path = cache_dir("grasps") / f"{model.name}-{tool}-{_cache_key(model, tool, geometry, seal_offset_m)}.npz"
     if path in _LOADED:
         return list(_LOADED[path])
     if path.exists():
@@ -186,7 +205,8 @@ def part_grasps(model: PartModel, tool: str, geometry: ToolGeometry = ToolGeomet
     with World(PhysicsSettings(gravity_m_s2=0.0)) as world:
         body = spawn_part(world, model, np.eye(4))
         if tool == "suction":
-            grasps = _dedupe(suction_grasps(model, world.p, body, geometry, SuctionParams()), 0.004, 64)
+            grasps = _dedupe(suction_grasps(model, world.p, body, geometry, SuctionParams(), offset_m=seal_offset_m),
+                             0.004, 64)
         else:
             grasps = _dedupe(jaw_grasps(model, world.p, body, geometry), 0.003, 48)
     tmp = path.with_suffix(".tmp.npz")

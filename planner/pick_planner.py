@@ -68,6 +68,9 @@ class PlanParams:
     with true poses, suction grips lost in the transfer carried a second part through the whole
     lift). Such targets are taken after the free ones, as a cell picks the top of a pile first. In
     the eleventh session's 22 table runs it changed the part taken in 3 runs, with no net gain."""
+    seal_offset_m: float = 0.0
+    """Suction grasps must also seal with the cup this far off the grasp point (+-x, +-y of the cup
+    face; :func:`planner.grasps.suction_grasps`), a margin for the pose error; 0: at the point only."""
     candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 4
@@ -184,7 +187,8 @@ class PickPlanner:
         max_tilt, tilts, limit = ((P.wide_max_tilt_deg, P.wide_jaw_tilts_deg, P.wide_grasps_per_candidate) if wide
                                   else (P.max_tilt_deg, P.jaw_tilts_deg, P.grasps_per_candidate))
         out, cos_tilt = [], np.cos(np.radians(max_tilt))
-        grasps = turned_by_symmetry(part_grasps(cand.model, tool, self.geometry), cand.model, cand.T_world_part[:3, :3])
+        grasps = turned_by_symmetry(part_grasps(cand.model, tool, self.geometry, P.seal_offset_m), cand.model,
+                                    cand.T_world_part[:3, :3])
         placed = []
         for i, g in enumerate(grasps):
             T0 = cand.T_world_part @ g.T_part_tcp

@@ -32,7 +32,7 @@ from perception.proposals import Frame, GTInstance
 from perception.sensor import MATERIAL_CODES, apply_sensor
 from perception.visibility import visible_fractions
 from planner.collision_scene import CollisionScene, EstimatedPart
-from planner.pick_planner import PickPlanner, PlanCandidate
+from planner.pick_planner import PickPlanner, PlanCandidate, PlanParams
 from scenarios.bop_export import obj_id
 from scenarios.live_refiner import LiveRefiner
 from scenarios.pick_judge import PickFacts, judge
@@ -134,7 +134,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     objs = {obj_id(n): from_part(obj_id(n), get_part(n)) for n in set(names.values())}
     arm = Arm(world, TOOLS[tool][0])
     arm.set_q(PARK_Q_RAD)
-    planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
+    planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD,
+                          params=PlanParams(seal_offset_m=s.planner.seal_offset_mm * 1e-3))
     T_world_cam, K = scene.camera.T_world_cam, scene.camera.intrinsics.K
     record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "parts": len(remaining),
               "picks": [], "frames": [],

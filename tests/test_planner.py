@@ -54,6 +54,22 @@ def test_suction_grasps_avoid_edges_and_holes():
     assert len(part_grasps(m, "suction")) == len(grasps)
 
 
+def test_a_seal_offset_keeps_the_cup_that_much_further_inside_the_flat_face():
+    m = plain_box((60, 40, 20))
+    offset = 0.004
+    plain, robust = part_grasps(m, "suction"), part_grasps(m, "suction", seal_offset_m=offset)
+    assert robust and len(robust) < len(plain)
+    half, r_rim = m.mesh.bounds[1, :2], 0.9 * G.cup_radius_m
+    top = lambda gs: np.array([g.T_part_tcp[:2, 3] for g in gs if g.T_part_tcp[2, 2] < -0.99])
+    # a grasp point must sit the offset further from the edges of the top face (less a sample's slack)
+    assert np.all(np.abs(top(robust)) <= half - r_rim - offset + 0.0015)
+    assert np.any(np.abs(top(plain)) > half - r_rim - offset + 0.0015)  # without it, grasps reach nearer
+    jaw_poses = lambda gs: [g.T_part_tcp.tolist() for g in gs]
+    assert jaw_poses(part_grasps(m, "jaw", seal_offset_m=offset)) == jaw_poses(part_grasps(m, "jaw"))
+    with pytest.raises(ValueError, match="seal offset"):
+        part_grasps(m, "suction", seal_offset_m=-0.001)
+
+
 def test_antipodal_grasps_on_a_box():
     m = plain_box((40, 30, 20))
     grasps = part_grasps(m, "jaw")
