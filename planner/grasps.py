@@ -83,10 +83,16 @@ def _frame_z(z: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
-def _ring_seals(p, body, centres: np.ndarray, R: np.ndarray, ring: np.ndarray, params: SuctionParams):
+SEAL_SHIFT_DIRECTIONS = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
+"""Where a seal margin moves the rim ring: along the cup face's x and y axes, both ways (cup frame)."""
+
+
+def _ring_seals(p, body, centres: np.ndarray, R: np.ndarray, ring: np.ndarray, flat_tol_m: float,
+                cos_min: float) -> tuple[np.ndarray, np.ndarray]:
     """(seals (N,) bool, spread (N,) m) of a rim ring (K, 3), cup frame, at cup poses (R (N, 3, 3), the
-    z column into the surface, and centres (N, 3), part frame): every ray of the ring hits the part
-    within the seal test's flatness and normal tolerances (SEAL_MARGIN of them)."""
+    z column into the surface, and centres (N, 3), part frame): every ray of the ring hits the part,
+    the hits lie within ``flat_tol_m`` of each other along the cup axis, and every surface normal
+    there is within arccos(``cos_min``) of it."""
     rim = centres[:, None, :] + np.einsum("nij,kj->nki", R, ring)             # (N, K, 3)
     back = 0.02
     starts = rim - back * R[:, None, :, 2]
@@ -97,17 +103,15 @@ def _ring_seals(p, body, centres: np.ndarray, R: np.ndarray, ring: np.ndarray, p
     d = (frac * 2 * back) - back
     spread = d.max(axis=1) - d.min(axis=1)
     cos_n = -np.einsum("nkj,nj->nk", hn, R[:, :, 2])
-    seals = (ids == body).all(axis=1) & (spread <= SEAL_MARGIN * params.flatness_tol_m) & \
-        (cos_n >= np.cos(np.radians(SEAL_MARGIN * params.normal_tol_deg))).all(axis=1)
-    return seals, spread
+    return (ids == body).all(axis=1) & (spread <= flat_tol_m) & (cos_n >= cos_min).all(axis=1), spread
 
 
 def suction_grasps(model: PartModel, p, body, geometry: ToolGeometry, params: SuctionParams,
                    n_samples: int = 600, offset_m: float = 0.0) -> list[Grasp]:
-    """Cup poses on flat patches: a rim ring of rays must all hit the part within the flatness and
-    normal tolerances of the cell's seal test, and the part's weight must be held (force and torque).
-    With ``offset_m`` > 0 the ring must also seal moved that far along +-x and +-y of the cup face:
-    a margin for a cup that lands off the planned point by a pose error of that size."""
+    """Cup poses on flat patches: a rim ring of rays must all hit the part within SEAL_MARGIN of the
+    flatness and normal tolerances of the cell's seal test, and the part's weight must be held (force
+    and torque). With ``offset_m`` > 0 the ring must also seal moved that far along each of
+    SEAL_SHIFT_DIRECTIONS: a margin for a cup that lands off the planned point by a pose error of that size."""
     pts, nrm = _surface_samples(model, n_samples, seed=1)
     r = geometry.cup_radius_m * 0.9
     ang = np.linspace(0, 2 * np.pi, params.rim_points, endpoint=False)
@@ -116,16 +120,18 @@ def suction_grasps(model: PartModel, p, body, geometry: ToolGeometry, params: Su
     if weight_n > params.vacuum_force_n:
         return []
     R = np.array([_frame_z(-n, np.array([1.0, 0.0, 0.0])) for n in nrm])  # cup z into the surface
-    ok, spread = _ring_seals(p, body, pts, R, ring, params)
-    for shift in (offset_m * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]]) if offset_m > 0 else ()):
-        ok &= _ring_seals(p, body, pts, R, ring + shift, params)[0]
+    tol_m = SEAL_MARGIN * params.flatness_tol_m
+    cos_min = np.cos(np.radians(SEAL_MARGIN * params.normal_tol_deg))
+    ok, spread = _ring_seals(p, body, pts, R, ring, tol_m, cos_min)
+    if offset_m > 0:
+        for direction in SEAL_SHIFT_DIRECTIONS:
+            ok &= _ring_seals(p, body, pts, R, ring + offset_m * direction, tol_m, cos_min)[0]
     # the cup axis hangs vertical while lifting: the weight acts along it, offset by the COM's
     # distance from the axis line
     lever_m = np.linalg.norm(np.cross(-pts, R[:, :, 2]), axis=1)
     capacity = params.vacuum_force_n * geometry.cup_radius_m * TORQUE_ARM_FRACTION
     moment = model.mass_kg * GRAVITY_M_S2 * lever_m
     ok &= moment <= capacity
-    tol_m = SEAL_MARGIN * params.flatness_tol_m
     quality = (1 - spread / tol_m) * 0.5 + (1 - moment / capacity) * 0.5
     return [Grasp("suction", make_T(R[i], pts[i]), float(np.clip(quality[i], 0, 1))) for i in np.flatnonzero(ok)]
 
