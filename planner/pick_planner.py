@@ -68,9 +68,10 @@ class PlanParams:
     with true poses, suction grips lost in the transfer carried a second part through the whole
     lift). Such targets are taken after the free ones, as a cell picks the top of a pile first. In
     the eleventh session's 22 table runs it changed the part taken in 3 runs, with no net gain."""
-    seal_offset_m: float = 0.0
+    seal_offset_m: float = 0.003
     """Suction grasps must also seal with the cup this far off the grasp point (+-x, +-y of the cup
-    face; :func:`planner.grasps.suction_grasps`), a margin for the pose error; 0: at the point only."""
+    face; :func:`planner.grasps.suction_grasps`), a margin for the pose error; 0: at the point only.
+    The default, 3 mm, is the scenarios' (``planner.seal_offset_mm``)."""
     candidates: int = 64
     full_plans: int = 12
     full_plans_per_candidate: int = 4

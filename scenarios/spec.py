@@ -123,7 +123,7 @@ class PlannerSection:
                                     "'refiner_x_score' (times the proposal's score, the detector's evidence that the "
                                     "pose is in the right basin); 'none' ranks by the score and 'oracle' by 1 either way",
                          choices=CONFIDENCE_MODES)
-    seal_offset_mm: float = _f(0.0, "suction grasps must also seal with the cup this far off the grasp point (both ways "
+    seal_offset_mm: float = _f(3.0, "suction grasps must also seal with the cup this far off the grasp point (both ways "
                                     "along both axes of the cup face): a margin for the pose error; 0 tests the point only", 0, 10)
 
 

@@ -122,3 +122,12 @@ def test_scenarios_keys_lists_every_key_with_its_real_default():
     r = subprocess.run([sys.executable, "-m", "scenarios.cli", "scenarios", "keys"], capture_output=True, text=True)
     assert r.returncode == 0 and len(r.stdout.splitlines()) == len(keys)
     assert any(line.split()[:3] == ["detector.source", '"detector"', "one"] for line in r.stdout.splitlines())
+
+
+def test_the_seal_margin_is_3_mm_by_default_and_the_planners_default_is_the_same():
+    from planner.pick_planner import PlanParams
+    assert parse_scenario(GOOD).planner.seal_offset_mm == 3.0
+    assert PlanParams().seal_offset_m == pytest.approx(parse_scenario(GOOD).planner.seal_offset_mm * 1e-3)
+    assert parse_scenario(GOOD + "[planner]\nseal_offset_mm = 0\n").planner.seal_offset_mm == 0.0
+    with pytest.raises(ScenarioError, match="planner.seal_offset_mm.*0 to 10"):
+        parse_scenario(GOOD + "[planner]\nseal_offset_mm = 12\n", "s.toml")
