@@ -332,7 +332,8 @@ def test_grasps_out_of_the_arms_reach_do_not_use_up_the_full_plans():
     T_far = make_T(t=[1.2, 0.0, -0.001])  # on the table, beyond the xArm6's 0.7 m reach
     T_bin = spec.T_world_bin @ make_T(t=[0.0, 0.0, 0.010])
     planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD,
-                          params=PlanParams(full_plans=4, full_plans_per_candidate=4, seal_offset_m=0.0))  # all the small box's cup points
+                          # the margin at 0 keeps all the small box's cup points, more than the 4 full plans
+                          params=PlanParams(full_plans=4, full_plans_per_candidate=4, seal_offset_m=0.0))
     try:
         scene = CollisionScene(spec, [EstimatedPart(0, m, T_far), EstimatedPart(1, m, T_bin)])
         cands = [PlanCandidate(0, m, T_far, 1.0), PlanCandidate(1, m, T_bin, 0.0)]
