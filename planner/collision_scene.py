@@ -13,7 +13,7 @@ import fcl
 import numpy as np
 from scipy.spatial import cKDTree
 
-from cell.bin import BinSpec, container_boxes_world
+from cell.bin import BinSpec, container_boxes_world, wall_distances_m
 from cell.part_model import PartModel
 from cell.se3 import inv_T, make_T, transform_points
 from planner.robot_model import convex_geometry, set_pose
@@ -34,6 +34,8 @@ points inside a segment belong to its estimate, whatever their distance."""
 TABLE_TOP_M = -0.011
 """World z of the table top the bin and tray stand on (just under the bin floor slab)."""
 RESTING_GAP_M = 0.004
+RETREAT_WALL_CLEAR_M = 0.01
+"""A lift's back-out keeps the load this far from the bin walls (or no closer than it started)."""
 """Surfaces this close count as touching for :meth:`CollisionScene.resting_on` (the estimated
 surfaces are sampled about 5 mm apart)."""
 
@@ -190,3 +192,18 @@ def clearance_m(a: fcl.DynamicAABBTreeCollisionManager, b: fcl.DynamicAABBTreeCo
     data = fcl.DistanceData()
     a.distance(b, data, fcl.defaultDistanceCallback)
     return float(data.result.min_distance)
+
+
+def wall_safe_retreat_m(spec: BinSpec, load_world_m: np.ndarray, back_world: np.ndarray, longest_m: float,
+                        clear_m: float = RETREAT_WALL_CLEAR_M) -> float:
+    """How far a load's (N, 3) world points may move along the unit world direction ``back_world``:
+    ``longest_m``, else half of it, else 0, the first that brings no point closer to the bin's inner
+    walls than ``clear_m`` (or than it already was, where that is closer). Each wall distance is
+    linear along the move, so its end is where it is smallest."""
+    T_bin_world = np.linalg.inv(spec.T_world_bin)
+    start = wall_distances_m(spec, transform_points(T_bin_world, load_world_m)).min()
+    for d in (longest_m, longest_m / 2):
+        end = wall_distances_m(spec, transform_points(T_bin_world, load_world_m + d * back_world)).min()
+        if end >= min(start, clear_m):
+            return d
+    return 0.0

@@ -17,86 +17,20 @@ import time
 import numpy as np
 
 from cell.arm_urdf import ToolGeometry
+from cell.bin import BinSpec
 from cell.part_model import PartModel
-from cell.se3 import inv_T, make_T, rot_x
-from planner.collision_scene import CollisionScene, clearance_m, in_collision, object_in_collision
+from cell.se3 import inv_T, make_T, rot_x, transform_points
+from planner.collision_scene import (CollisionScene, clearance_m, in_collision, object_in_collision,
+                                     wall_safe_retreat_m)
 from planner.grasps import Grasp, jaw_approaches, part_grasps, turned_by_symmetry
 from planner.joint_paths import plan_joint_path
+from planner.plan_params import PlanParams
 from planner.robot_model import RobotModel, jaw_closing_object, joint_limits
 from planner.tool_poses import along_z, distinct_poses, yaw_to_world_x
 from planner.trajectories import JointLimits, JointTrajectory, time_line, time_path
 
 
 AVOID_RADIUS_M = 0.01
-
-
-@dataclasses.dataclass(frozen=True)
-class PlanParams:
-    pregrasp_m: float = 0.07
-    """Stand-off along the approach axis before the straight approach."""
-    press_m: float = 0.001
-    """Suction: how far past the estimated surface the cup is driven (keeps the rim in contact)."""
-    lift_clear_m: float = 0.04
-    """The lift ends this far above the bin rim plus the part's diameter."""
-    max_tilt_deg: float = 45.0
-    """Largest angle between the approach axis and straight down."""
-    jaw_tilts_deg: tuple = (0.0, 25.0, -25.0)
-    """A jaw grasp is tried approaching as near vertical as its closing axis allows and tilted by
-    these angles about that axis (see planner.grasps.jaw_approaches)."""
-    grasps_per_candidate: int = 12
-    wide_max_tilt_deg: float = 60.0
-    wide_jaw_tilts_deg: tuple = (0.0, 25.0, -25.0, 45.0, -45.0, 60.0, -60.0)
-    wide_grasps_per_candidate: int = 36
-    """When no grasp of the usual screening gives a plan on any candidate, the pick session screens
-    them once more with these wider limits (more grasps, steeper approaches: a part against a wall or
-    in a corner is often reachable only tilted away from it); tool poses already tried are skipped."""
-    finger_clearance_m: float = 0.003
-    finger_depth_margin_m: float = 0.002
-    """A jaw grasp passes only if its fingers, ``finger_clearance_m`` short of each contact (a flat
-    finger on a contact face tilted within the friction cone still clears it) and this much deeper
-    than planned (the physics' convex shapes carry a collision margin of about 1 mm), clear the
-    whole target."""
-    pinch_penalty: float = 1.0
-    """Subtracted from the score of a jaw grasp with another estimated part between its open
-    fingers, which the fingers would squeeze along with the target or take instead of it: such a
-    grasp is tried only after every one without (scores lie in [0, 1]). Not a veto: in a dense pile
-    it is often the only jaw grasp left, and refusing it ended scenes that picked on before."""
-    carry_penalty: float = 1.0
-    """Subtracted from the score of every grasp of a target that another estimated part lies on
-    (:meth:`planner.collision_scene.CollisionScene.resting_on`): lifting it lifts or drags that part
-    along, whose weight then shifts as the transfer accelerates (in the tenth session's dense runs
-    with true poses, suction grips lost in the transfer carried a second part through the whole
-    lift). Such targets are taken after the free ones, as a cell picks the top of a pile first. In
-    the eleventh session's 22 table runs it changed the part taken in 3 runs, with no net gain."""
-    seal_offset_m: float = 0.003
-    """Suction grasps must also seal with the cup this far off the grasp point (+-x, +-y of the cup
-    face; :func:`planner.grasps.suction_grasps`), a margin for the pose error; 0: at the point only.
-    The default, 3 mm, is the scenarios' (``planner.seal_offset_mm``)."""
-    candidates: int = 64
-    full_plans: int = 12
-    full_plans_per_candidate: int = 4
-    ik_misses: int = 48
-    """Grasps whose pre-grasp gets no IK solution (out of reach or of the joint limits; 10-50 ms
-    each) do not count against the two limits above, up to this many per plan: they had used up a
-    dense frame's plans while other grasps waited."""
-    clearance_cap_m: float = 0.02
-    w_conf: float = 0.3
-    w_quality: float = 0.2
-    w_clear: float = 0.5
-    line_speed_m_s: float = 0.10
-    """Approach speed (contact at the end)."""
-    lift_speed_m_s: float = 0.30
-    line_accel_m_s2: float = 1.5
-    line_jerk_m_s3: float = 15.0
-    jaw_backoffs_m: tuple = tuple(np.arange(0.0, 0.0095, 0.001))
-    """A jaw grasp sits at the first of these distances back along the approach where the fingertips
-    clear what lies under the part (1 mm steps: a thin part on the floor is gripped as deep as it can be)."""
-    path_iterations: int = 200
-    """RRTConnect iterations per path before the grasp is given up (see planner.joint_paths)."""
-    release_above_m: float = 0.05
-    """Release with the part's lowest point this high above the tray floor."""
-    carry_limit_scale: float = 0.5
-    """The transfer, carrying the part, runs at this share of the joint limits (less slip)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -257,29 +191,50 @@ class PickPlanner:
         return object_in_collision(jaw_closing_object(self.geometry, opening_m, T_world_tcp), neighbours)
 
     # -- full plan ------------------------------------------------------------------------------
-    def _line(self, robot: RobotModel, T_a: np.ndarray, T_b: np.ndarray, q_seed: np.ndarray, is_valid,
+    def _line(self, robot: RobotModel, poses: list[np.ndarray], q_seed: np.ndarray, is_valid,
               speed_m_s: float) -> tuple[JointTrajectory | None, str]:
-        """(timed straight TCP line from T_a to T_b (same orientation), 'ok') with every sample IK'd
-        and checked, or (None, 'ik' | 'jump' | 'collision')."""
+        """(timed straight TCP lines through ``poses`` (4x4, one orientation), each rest to rest,
+        'ok') with every sample IK'd and checked, or (None, 'ik' | 'jump' | 'collision'). Lines
+        under 1 mm are skipped, unless there is only one."""
         P = self.params
-        length = float(np.linalg.norm(T_b[:3, 3] - T_a[:3, 3]))
-        t, s = time_line(length, speed_m_s, P.line_accel_m_s2, P.line_jerk_m_s3)
-        keep = np.unique(np.concatenate([np.arange(0, len(t), 3), [len(t) - 1]]))
-        qs, q = [], q_seed
-        for k in keep:
-            T = T_a.copy()
-            T[:3, 3] = (1 - s[k]) * T_a[:3, 3] + s[k] * T_b[:3, 3]
-            q = robot.solve_ik(T, q, restarts=0 if qs else 3)
-            if q is None:
-                return None, "ik"
-            if qs and np.max(np.abs(q - qs[-1])) > 0.3:
-                return None, "jump"
-            if not is_valid(q):
-                return None, "collision"
-            qs.append(q)
-        qs = np.array(qs)
-        tk = t[keep]
-        return JointTrajectory(tk, qs, np.gradient(qs, tk, axis=0) if len(tk) > 1 else np.zeros_like(qs)), "ok"
+        out, q = None, q_seed
+        for T_a, T_b in zip(poses[:-1], poses[1:]):
+            length = float(np.linalg.norm(T_b[:3, 3] - T_a[:3, 3]))
+            if length < 1e-3 and len(poses) > 2:
+                continue
+            t, s = time_line(length, speed_m_s, P.line_accel_m_s2, P.line_jerk_m_s3)
+            keep = np.unique(np.concatenate([np.arange(0, len(t), 3), [len(t) - 1]]))
+            qs = []
+            for k in keep:
+                T = T_a.copy()
+                T[:3, 3] = (1 - s[k]) * T_a[:3, 3] + s[k] * T_b[:3, 3]
+                q = robot.solve_ik(T, q, restarts=0 if qs or out is not None else 3)
+                if q is None:
+                    return None, "ik"
+                if qs and np.max(np.abs(q - qs[-1])) > 0.3:
+                    return None, "jump"
+                if not is_valid(q):
+                    return None, "collision"
+                qs.append(q)
+            qs, tk = np.array(qs), t[keep]
+            line = JointTrajectory(tk, qs, np.gradient(qs, tk, axis=0) if len(tk) > 1 else np.zeros_like(qs))
+            out = line if out is None else out.then(line)
+        return out, "ok"
+
+    def _lift(self, robot: RobotModel, T_grasp: np.ndarray, cand: PlanCandidate, spec: BinSpec,
+              q_seed: np.ndarray, is_valid) -> tuple[JointTrajectory | None, str]:
+        """Back along the approach axis by up to ``retreat_m`` (as far as the bin walls allow, see
+        :func:`wall_safe_retreat_m`), then straight up to ``lift_clear_m`` above the bin rim plus the
+        part's diameter; returns as :meth:`_line`."""
+        P = self.params
+        z_lift = max(T_grasp[2, 3] + P.pregrasp_m, self.bin_top_z_m + cand.model.diameter_m + P.lift_clear_m)
+        rise_per_m = -T_grasp[2, 2]  # height gained per metre backed out along the approach axis
+        longest_m = min(P.retreat_m, (z_lift - T_grasp[2, 3]) / max(rise_per_m, 1e-6))
+        load = transform_points(cand.T_world_part, np.vstack([pc.vertices for pc in cand.model.pieces]))
+        T_back = along_z(T_grasp, -wall_safe_retreat_m(spec, load, -T_grasp[:3, 2], longest_m))
+        T_lift = T_back.copy()
+        T_lift[2, 3] = z_lift
+        return self._line(robot, [T_grasp, T_back, T_lift], q_seed, is_valid, P.lift_speed_m_s)
 
     def full_plan(self, cand: PlanCandidate, tool: str, T: np.ndarray, g: Grasp, opening: float,
                   scene: CollisionScene, obstacles, q_start: np.ndarray, seed: int) -> tuple[PickPlan | None, str]:
@@ -305,14 +260,11 @@ class PickPlanner:
             return None, "ik"
         if not valid_all(q_pre):
             return None, "arm_collision"
-        approach, why = self._line(robot, T_pre, T_grasp, q_pre, valid_open, P.line_speed_m_s)
+        approach, why = self._line(robot, [T_pre, T_grasp], q_pre, valid_open, P.line_speed_m_s)
         if approach is None:
             return None, f"arm_approach_{why}"
         timings["ik_s"] = time.perf_counter() - t0
-        z_lift = max(T[2, 3] + P.pregrasp_m, self.bin_top_z_m + cand.model.diameter_m + P.lift_clear_m)
-        T_lift = T_grasp.copy()
-        T_lift[2, 3] = z_lift
-        lift, why = self._line(robot, T_grasp, T_lift, approach.q_rad[-1], valid_open, P.lift_speed_m_s)
+        lift, why = self._lift(robot, T_grasp, cand, scene.spec, approach.q_rad[-1], valid_open)
         if lift is None:
             return None, f"arm_lift_{why}"
         t1 = time.perf_counter()

@@ -32,7 +32,8 @@ from perception.proposals import Frame, GTInstance
 from perception.sensor import MATERIAL_CODES, apply_sensor
 from perception.visibility import visible_fractions
 from planner.collision_scene import CollisionScene, EstimatedPart
-from planner.pick_planner import PickPlanner, PlanCandidate, PlanParams
+from planner.pick_planner import PickPlanner, PlanCandidate
+from planner.plan_params import PlanParams
 from scenarios.bop_export import obj_id
 from scenarios.live_refiner import LiveRefiner
 from scenarios.pick_judge import PickFacts, judge

@@ -125,7 +125,7 @@ def test_scenarios_keys_lists_every_key_with_its_real_default():
 
 
 def test_the_seal_margin_is_3_mm_by_default_and_the_planners_default_is_the_same():
-    from planner.pick_planner import PlanParams
+    from planner.plan_params import PlanParams
     assert parse_scenario(GOOD).planner.seal_offset_mm == 3.0
     assert PlanParams().seal_offset_m == pytest.approx(parse_scenario(GOOD).planner.seal_offset_mm * 1e-3)
     assert parse_scenario(GOOD + "[planner]\nseal_offset_mm = 0\n").planner.seal_offset_mm == 0.0
