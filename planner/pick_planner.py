@@ -221,13 +221,12 @@ class PickPlanner:
             out = line if out is None else out.then(line)
         return out, "ok"
 
-    def _lift(self, robot: RobotModel, T_grasp: np.ndarray, cand: PlanCandidate, spec: BinSpec,
+    def _lift(self, robot: RobotModel, T_grasp: np.ndarray, z_lift: float, cand: PlanCandidate, spec: BinSpec,
               q_seed: np.ndarray, is_valid) -> tuple[JointTrajectory | None, str]:
         """Back along the approach axis by up to ``retreat_m`` (as far as the bin walls allow, see
-        :func:`wall_safe_retreat_m`), then straight up to ``lift_clear_m`` above the bin rim plus the
-        part's diameter; returns as :meth:`_line`."""
+        :func:`wall_safe_retreat_m`), then straight up to the world height ``z_lift`` (m); returns
+        as :meth:`_line`."""
         P = self.params
-        z_lift = max(T_grasp[2, 3] + P.pregrasp_m, self.bin_top_z_m + cand.model.diameter_m + P.lift_clear_m)
         rise_per_m = -T_grasp[2, 2]  # height gained per metre backed out along the approach axis
         longest_m = min(P.retreat_m, (z_lift - T_grasp[2, 3]) / max(rise_per_m, 1e-6))
         load = transform_points(cand.T_world_part, np.vstack([pc.vertices for pc in cand.model.pieces]))
@@ -264,7 +263,8 @@ class PickPlanner:
         if approach is None:
             return None, f"arm_approach_{why}"
         timings["ik_s"] = time.perf_counter() - t0
-        lift, why = self._lift(robot, T_grasp, cand, scene.spec, approach.q_rad[-1], valid_open)
+        z_lift = max(T[2, 3] + P.pregrasp_m, self.bin_top_z_m + cand.model.diameter_m + P.lift_clear_m)
+        lift, why = self._lift(robot, T_grasp, z_lift, cand, scene.spec, approach.q_rad[-1], valid_open)
         if lift is None:
             return None, f"arm_lift_{why}"
         t1 = time.perf_counter()

@@ -15,9 +15,10 @@ class PlanParams:
     """Suction: how far past the estimated surface the cup is driven (keeps the rim in contact)."""
     lift_clear_m: float = 0.04
     """The lift ends this far above the bin rim plus the part's diameter."""
-    retreat_m: float = 0.07
-    """The lift backs out this far along the approach axis (less if that reaches the lift's height)
-    before rising straight up: lifted straight up, a part grasped at a tilt drags its neighbours."""
+    retreat_m: float = 0.0
+    """The lift first backs out this far along the approach axis (less if that reaches the lift's
+    height or brings the load near a bin wall), then rises straight up; 0: straight up. The
+    scenarios' ``planner.lift_retreat_mm``, 0 by default: 70 mm picked no more in the dense bin."""
     max_tilt_deg: float = 45.0
     """Largest angle between the approach axis and straight down."""
     jaw_tilts_deg: tuple = (0.0, 25.0, -25.0)

@@ -136,7 +136,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
     arm = Arm(world, TOOLS[tool][0])
     arm.set_q(PARK_Q_RAD)
     planner = PickPlanner(spec.T_world_bin[2, 3] + spec.depth_m, spec.T_world_tray, PARK_Q_RAD,
-                          params=PlanParams(seal_offset_m=s.planner.seal_offset_mm * 1e-3))
+                          params=PlanParams(seal_offset_m=s.planner.seal_offset_mm * 1e-3,
+                                            retreat_m=s.planner.lift_retreat_mm * 1e-3))
     T_world_cam, K = scene.camera.T_world_cam, scene.camera.intrinsics.K
     record = {"scenario": s.name, "seed": seed, "refiner": refiner.name, "tool": tool, "parts": len(remaining),
               "picks": [], "frames": [],

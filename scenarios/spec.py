@@ -125,6 +125,9 @@ class PlannerSection:
                          choices=CONFIDENCE_MODES)
     seal_offset_mm: float = _f(3.0, "suction grasps must also seal with the cup this far off the grasp point (both ways "
                                     "along both axes of the cup face): a margin for the pose error; 0 tests the point only", 0, 10)
+    lift_retreat_mm: float = _f(0.0, "the lift first backs out this far along the approach axis (less where the load "
+                                     "would come within 10 mm of a bin wall), then rises straight up; 0: straight up",
+                                0, 150)
 
 
 @dataclasses.dataclass(frozen=True)

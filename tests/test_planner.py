@@ -10,6 +10,7 @@ from cell.part_pieces import box
 from cell.se3 import make_T, rot_x
 from planner.collision_scene import CollisionScene, EstimatedPart, in_collision, wall_safe_retreat_m
 from planner.pick_planner import PickPlanner, PlanCandidate
+from planner.plan_params import PlanParams
 from planner.grasps import part_grasps
 from planner.joint_paths import CHECK_RESOLUTION, plan_joint_path
 from planner.robot_model import RobotModel, joint_limits
@@ -326,7 +327,6 @@ def test_jaw_fingertips_do_not_close_onto_a_ledge_of_the_gripped_part():
 
 def test_grasps_out_of_the_arms_reach_do_not_use_up_the_full_plans():
     from scenarios.pick_session import PARK_Q_RAD
-    from planner.plan_params import PlanParams
     spec = BinSpec()
     m = plain_box((40, 30, 20))
     T_far = make_T(t=[1.2, 0.0, -0.001])  # on the table, beyond the xArm6's 0.7 m reach
@@ -391,19 +391,21 @@ def test_a_tilted_grasp_backs_out_along_its_approach_axis_before_rising_straight
     from scenarios.pick_session import PARK_Q_RAD
     spec = BinSpec()
     bin_top = spec.T_world_bin[2, 3] + spec.depth_m
-    planner = PickPlanner(bin_top, spec.T_world_tray, PARK_Q_RAD)
+    planner = PickPlanner(bin_top, spec.T_world_tray, PARK_Q_RAD, params=PlanParams(retreat_m=0.07))
     P, m = planner.params, plain_box((40, 40, 40))
     T_grasp = spec.T_world_bin @ make_T(rot_x(np.pi - np.radians(25)), [0.0, 0.0, 0.04])
     cand = PlanCandidate(0, m, spec.T_world_bin @ make_T(t=[0.0, 0.0, 0.02]), 1.0)
     q_grasp = suction_robot.solve_ik(T_grasp, PARK_Q_RAD)
     assert q_grasp is not None
     try:
-        lift, why = planner._lift(suction_robot, T_grasp, cand, spec, q_grasp, lambda q: True)
+        z_lift = bin_top + m.diameter_m + P.lift_clear_m
+        lift, why = planner._lift(suction_robot, T_grasp, z_lift, cand, spec, q_grasp, lambda q: True)
+        planner.params = PlanParams()  # the default: straight up
+        straight, _ = planner._lift(suction_robot, T_grasp, z_lift, cand, spec, q_grasp, lambda q: True)
     finally:
         planner.close()
     assert lift is not None, why
     p0, axis = T_grasp[:3, 3], T_grasp[:3, 2]
-    z_lift = max(p0[2] + P.pregrasp_m, bin_top + m.diameter_m + P.lift_clear_m)
     retreat = min(P.retreat_m, (z_lift - p0[2]) / -axis[2])
     corner = p0 - retreat * axis
     path = np.array([suction_robot.fk_tcp(q)[:3, 3] for q in lift.q_rad])
@@ -414,6 +416,8 @@ def test_a_tilted_grasp_backs_out_along_its_approach_axis_before_rising_straight
         off_back = np.linalg.norm(p - (p0 - s * axis))
         off_up = np.linalg.norm(p[:2] - corner[:2]) if p[2] >= corner[2] - 1e-3 else np.inf
         assert min(off_back, off_up) < 2e-3
+    up = np.array([suction_robot.fk_tcp(q)[:3, 3] for q in straight.q_rad])
+    assert np.allclose(up[:, :2], p0[:2], atol=1e-3) and abs(up[-1, 2] - z_lift) < 1e-3
 
 
 def test_a_lift_backs_out_only_as_far_as_keeps_the_load_off_the_bin_walls():

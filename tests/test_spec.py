@@ -131,3 +131,5 @@ def test_the_seal_margin_is_3_mm_by_default_and_the_planners_default_is_the_same
     assert parse_scenario(GOOD + "[planner]\nseal_offset_mm = 0\n").planner.seal_offset_mm == 0.0
     with pytest.raises(ScenarioError, match="planner.seal_offset_mm.*0 to 10"):
         parse_scenario(GOOD + "[planner]\nseal_offset_mm = 12\n", "s.toml")
+    assert parse_scenario(GOOD).planner.lift_retreat_mm == 0.0 and PlanParams().retreat_m == 0.0
+    assert parse_scenario(GOOD + "[planner]\nlift_retreat_mm = 70\n").planner.lift_retreat_mm == 70.0
