@@ -5,10 +5,11 @@ the path to the pre-grasp, and the straight approach for as long as every link o
 ``FREE_CLEARANCE_M`` from every part and the bin in physics (a distance query, not the planner's
 belief); from there into contact, the grasp, the lift, the transfer while holding and the release
 are simulated step by step. Contacts of the arm with the bin and with other parts, the seal or
-finger gap, and any loss of the part are recorded. Parts far from the target are frozen during the
-grasp and lift, the parts near it as they come to rest once the lifted part and the arm are clear
-of them, and the whole pile during the transfer and release (nothing touches it then), which
-keeps a dense pile's step cost down.
+finger gap, and any loss of the part are recorded. During the grasp and lift every part is
+simulated (optionally only those within ``freeze_beyond_m`` of the target: faster, but a frozen
+part is an immovable wall to the ones the pick pushes); the parts come to rest are frozen once the
+lifted part and the arm are clear of them, and the whole pile during the transfer and release
+(nothing touches it then), which keeps a dense pile's step cost down.
 A physics blow-up (non-finite state, a body moving faster than 10 m/s) ends the pick as a fault.
 """
 from __future__ import annotations
@@ -26,9 +27,6 @@ from cell.tools import ParallelJaw, SuctionCup
 
 MAX_SPEED_M_S = 10.0
 RELEASE_SETTLE_S = 0.8
-ACTIVE_RADIUS_M = 0.10
-"""Parts this close to the target are simulated while it is grasped and lifted; the rest of the
-pile is frozen (static) meanwhile: a local disturbance does not reach across the bin in 2 s."""
 FREE_CLEARANCE_M = 0.015
 """Closer than this to a part or the bin, the arm's motion is simulated instead of teleported."""
 REST_SPEED_M_S = 0.005
@@ -146,9 +144,10 @@ def body_position(world, body: int) -> np.ndarray:
 
 def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_bodies: list[int],
                  bin_body: int, spec: BinSpec, park_q: np.ndarray = HOME_Q_RAD,
-                 active_radius_m: float = ACTIVE_RADIUS_M) -> ExecutionReport:
-    """Run the pick in ``world``; the arm ends (teleported) at ``park_q``. Parts whose centre is
-    farther than ``active_radius_m`` from the target's stay frozen while it is taken out."""
+                 freeze_beyond_m: float | None = None) -> ExecutionReport:
+    """Run the pick in ``world``; the arm ends (teleported) at ``park_q``. With ``freeze_beyond_m``
+    (m), parts whose centre is farther than that from the target's stay frozen while it is taken
+    out; None simulates them all."""
     rep = ExecutionReport()
     p = world.p
     cup = SuctionCup(arm) if motions.tool == "suction" else None
@@ -204,8 +203,8 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
 
     centre = body_position(world, target_body)
     dist = {b: np.linalg.norm(body_position(world, b) - centre) for b in part_bodies}
-    far = [b for b in part_bodies if dist[b] > active_radius_m]
-    near = [b for b in part_bodies if dist[b] <= active_radius_m]
+    far = [b for b in part_bodies if freeze_beyond_m is not None and dist[b] > freeze_beyond_m]
+    near = [b for b in part_bodies if b not in far]
     nearby = [bin_body] + [b for b in part_bodies if dist[b] <= NEARBY_M]
     with world.frozen(far), contextlib.ExitStack() as lifted_clear:
         t0 = time.perf_counter()

@@ -23,7 +23,7 @@ from cell.bin_shake import shake_bin
 from cell.clutter import SettleParams, settle
 from cell.occupancy import occupancy
 from cell.part_catalog import get_part
-from cell.pick_execution import ACTIVE_RADIUS_M, Motion, PickMotions, T_world_body, body_position, execute_pick
+from cell.pick_execution import Motion, PickMotions, T_world_body, body_position, execute_pick
 from cell.se3 import inv_T, transform_points
 from perception.object_model import from_part
 from perception.proposal_sources import proposal_rounds
@@ -46,6 +46,8 @@ PARK_Q_RAD = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
 TOOLS = {"suction": ("suction",), "jaw": ("jaw",), "auto": ("suction", "jaw")}
 MAX_CONSECUTIVE_FAILURES = 3
 MAX_SHAKES = 2
+SETTLE_RADIUS_M = 0.10
+"""After a pick, the parts this close to where it was taken settle again; the rest stay frozen."""
 """Shakes of the bin in a row without a pick attempt in between (parts against a wall or in a
 corner, where no grasp is free, are thrown off it; a pick attempt starts the count again)."""
 PICK_SEGMENTS = (10, 20, 40, 64)
@@ -228,7 +230,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 mot = lambda j: Motion(j.times_s, j.q_rad, j.qd_rad_s)
                 rep = execute_pick(world, arm, PickMotions(plan.tool, mot(plan.to_pregrasp), mot(plan.approach),
                                                            mot(plan.lift), mot(plan.transfer), plan.opening_m),
-                                   body, remaining, scene.bodies.bin_id, spec, park_q=PARK_Q_RAD)
+                                   body, remaining, scene.bodies.bin_id, spec, park_q=PARK_Q_RAD,
+                                   freeze_beyond_m=s.execution.freeze_beyond_mm * 1e-3 or None)
             facts = _facts(plan, rep, prop, gts[prop.gt_index], model, T_world_cam @ T_ref[key],
                            T_world_cam @ gts[prop.gt_index].T_cam_part, obs.depth_m, body)
             ok, cause = judge(facts)
@@ -339,7 +342,7 @@ def _tidy(scene: Scene, remaining: list[int], centre_m: np.ndarray) -> list[int]
     world = scene.world
     keep = _in_bin(scene, remaining)
     if keep:
-        near = [b for b in keep if np.linalg.norm(body_position(world, b) - centre_m) <= ACTIVE_RADIUS_M]
+        near = [b for b in keep if np.linalg.norm(body_position(world, b) - centre_m) <= SETTLE_RADIUS_M]
         try:
             with world.frozen([b for b in keep if b not in near]):
                 settle(world, near, SettleParams(timeout_s=0.6))

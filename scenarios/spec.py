@@ -131,6 +131,14 @@ class PlannerSection:
 
 
 @dataclasses.dataclass(frozen=True)
+class ExecutionSection:
+    freeze_beyond_mm: float = _f(0.0, "parts whose centre lies farther than this from the target are held static while it "
+                                      "is grasped and lifted: faster, but a frozen part cannot be pushed aside, so picks "
+                                      "among wedged parts fail more (the README's Picking measures 100 mm); 0: every part "
+                                      "is simulated", 0, 2000)
+
+
+@dataclasses.dataclass(frozen=True)
 class SweepSection:
     parameter: str = _f("", "a numeric scenario key swept by a campaign, e.g. 'parts.fill_ratio' (occupancy), "
                             "'bin.depth_mm', 'sensor.global_dropout', 'detector.min_visib_fract' (visibility), "
@@ -152,6 +160,8 @@ class Scenario:
                                                                    "segmentation fails"})
     planner: PlannerSection = dataclasses.field(default_factory=PlannerSection,
                                                 metadata={"doc": "how the pick planner chooses among candidates"})
+    execution: ExecutionSection = dataclasses.field(default_factory=ExecutionSection,
+                                                    metadata={"doc": "how a pick is simulated"})
     sweep: SweepSection = dataclasses.field(default_factory=SweepSection,
                                             metadata={"doc": "one parameter a campaign runs at every level"})
     source: str = _f("<defaults>", "file the scenario came from")
@@ -291,7 +301,7 @@ def _validate(s: Scenario, where: str) -> None:
                             f"must exceed sensor.incidence_dropout_start_deg = {s.sensor.incidence_dropout_start_deg}")
 
 
-SWEEPABLE = ("bin", "parts", "camera", "sensor", "detector", "planner")
+SWEEPABLE = ("bin", "parts", "camera", "sensor", "detector", "planner", "execution")
 
 
 def _choice_keys() -> list[str]:

@@ -20,9 +20,12 @@ from scenarios.pick_judge import CAUSES, PickFacts, judge
 from scenarios.pick_session import PARK_Q_RAD, grasp_errors
 
 
-def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = False):
+def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = False, bystander_offset_m=None,
+              freeze_beyond_m=None):
     """Pick one part lying alone in the bin, planning on its true pose shifted by ``offset_m``;
-    ``check_free_prefix`` also checks where the kinematic part of the approach ends."""
+    ``check_free_prefix`` also checks where the kinematic part of the approach ends. With
+    ``bystander_offset_m`` a cap the planner does not know of is held still that far from the
+    target's centre when the pick starts; returns (report, judgement, how far the cap fell, m)."""
     spec = BinSpec()
     with World() as w:
         bodies = spawn_bin(w, spec)
@@ -33,6 +36,10 @@ def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = Fal
         arm.set_q(PARK_Q_RAD)
         T_true = T_world_body(w, body)
         T_est = make_T(T_true[:3, :3], T_true[:3, 3] + np.asarray(offset_m))
+        others = []
+        if bystander_offset_m is not None:
+            others = [spawn_part(w, get_part("round_cap"), make_T(t=T_true[:3, 3] + np.asarray(bystander_offset_m)))]
+            z_before = T_world_body(w, others[0])[2, 3]
         planner = PickPlanner(spec.depth_m, spec.T_world_tray, PARK_Q_RAD)
         try:
             plan, _ = planner.plan([PlanCandidate(0, m, T_est, 1.0)], CollisionScene(spec, [EstimatedPart(0, m, T_est)]),
@@ -51,17 +58,19 @@ def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = Fal
             assert not clear_of(w, arm.body, [bodies.bin_id, body], FREE_CLEARANCE_M)
             arm.set_q(PARK_Q_RAD)
         rep = execute_pick(w, arm, PickMotions("suction", mot(plan.to_pregrasp), mot(plan.approach), mot(plan.lift),
-                                               mot(plan.transfer)), body, [body], bodies.bin_id, spec, park_q=PARK_Q_RAD)
+                                               mot(plan.transfer)), body, [body, *others], bodies.bin_id, spec,
+                           park_q=PARK_Q_RAD, freeze_beyond_m=freeze_beyond_m)
         gerr, aerr = grasp_errors(plan, T_est, T_true, from_part(1, m))
         facts = PickFacts(planned=True, fault=rep.fault, target_in_tray=rep.target_in_tray,
                           robot_bin_contact=rep.robot_bin_contact, load_bin_contact=rep.load_bin_contact,
                           grasp_point_error_m=gerr, axis_error_deg=aerr, tool="suction", grasp_state=rep.grasp_state,
                           diameter_m=m.diameter_m, adds_m=float(np.linalg.norm(offset_m)), re_deg=0.0)
-        return rep, judge(facts)
+        fell_m = z_before - T_world_body(w, others[0])[2, 3] if others else None
+        return rep, judge(facts), fell_m
 
 
 def test_lone_suction_pick_succeeds():
-    rep, (ok, cause) = lone_pick("gearbox_housing", check_free_prefix=True)
+    rep, (ok, cause), _ = lone_pick("gearbox_housing", check_free_prefix=True)
     assert rep.grasp_state == "sealed" and rep.target_in_tray
     assert ok and cause == ""
     # the approach ran kinematically until near contact, and the lift left the bin behind in physics
@@ -70,9 +79,19 @@ def test_lone_suction_pick_succeeds():
 
 def test_suction_pick_offset_onto_an_edge_fails_with_vacuum_leakage():
     # the housing is 48 x 34 mm: 3 cm off, the cup lands over its edge
-    rep, (ok, cause) = lone_pick("gearbox_housing", offset_m=(0.03, 0.0, 0.0))
+    rep, (ok, cause), _ = lone_pick("gearbox_housing", offset_m=(0.03, 0.0, 0.0))
     assert not rep.target_in_tray and rep.grasp_state != "sealed"
     assert not ok and cause == "vacuum_leakage"
+
+
+def test_every_part_is_simulated_during_the_pick_unless_frozen_beyond_a_radius_by_choice():
+    # a cap 12 cm from the target, 6 cm up: simulated, it falls while the target is grasped and lifted
+    # (frozen far parts were walls that jammed wedged picks); frozen beyond 10 cm it stays where it was
+    offset = (0.10, 0.0, 0.066)
+    rep, (ok, _), fell_m = lone_pick("gearbox_housing", bystander_offset_m=offset)
+    assert ok and fell_m > 0.03
+    rep, (ok, _), fell_m = lone_pick("gearbox_housing", bystander_offset_m=offset, freeze_beyond_m=0.10)
+    assert ok and fell_m == 0.0
 
 
 def test_judge_gives_exactly_one_cause_in_a_fixed_order():

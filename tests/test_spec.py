@@ -133,3 +133,12 @@ def test_the_seal_margin_is_3_mm_by_default_and_the_planners_default_is_the_same
         parse_scenario(GOOD + "[planner]\nseal_offset_mm = 12\n", "s.toml")
     assert parse_scenario(GOOD).planner.lift_retreat_mm == 0.0 and PlanParams().retreat_m == 0.0
     assert parse_scenario(GOOD + "[planner]\nlift_retreat_mm = 70\n").planner.lift_retreat_mm == 70.0
+
+
+def test_every_part_is_simulated_by_default_and_freezing_far_parts_is_a_sweepable_choice():
+    assert parse_scenario(GOOD).execution.freeze_beyond_mm == 0.0
+    assert parse_scenario(GOOD + "[execution]\nfreeze_beyond_mm = 100\n").execution.freeze_beyond_mm == 100.0
+    with pytest.raises(ScenarioError, match="execution.freeze_beyond_mm.*0 to 2000"):
+        parse_scenario(GOOD + "[execution]\nfreeze_beyond_mm = -5\n", "s.toml")
+    s = parse_scenario(GOOD + '[sweep]\nparameter = "execution.freeze_beyond_mm"\nvalues = [0, 100]\n')
+    assert [lvl.execution.freeze_beyond_mm for _, lvl in s.sweep_levels()] == [0.0, 100.0]
