@@ -7,8 +7,8 @@ belief); from there into contact, the grasp, the lift, the transfer while holdin
 are simulated step by step. Contacts of the arm with the bin and with other parts, the seal or
 finger gap, and any loss of the part are recorded. During the grasp and lift every part is
 simulated (optionally only those within ``freeze_beyond_m`` of the target: faster, but a frozen
-part is an immovable wall to the ones the pick pushes); the parts come to rest are frozen once the
-lifted part and the arm are clear of them, and the whole pile during the transfer and release
+part is an immovable wall to the ones the pick pushes); the parts that have come to rest are frozen
+once the lifted part and the arm are clear of them, and the whole pile during the transfer and release
 (nothing touches it then), which keeps a dense pile's step cost down.
 A physics blow-up (non-finite state, a body moving faster than 10 m/s) ends the pick as a fault.
 """
@@ -84,7 +84,7 @@ class ExecutionReport:
     """How much of the approach (trajectory seconds) ran kinematically, clear of everything."""
     lift_clear_after_s: float | None = None
     """Simulated seconds into the lift after which arm and part were clear of the pile (None: never);
-    from then on the parts near the target sleep (are frozen) as they come to rest."""
+    from then on the simulated parts sleep (are frozen) as they come to rest."""
     seconds: dict = dataclasses.field(default_factory=dict)
 
 
