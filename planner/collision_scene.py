@@ -34,10 +34,10 @@ points inside a segment belong to its estimate, whatever their distance."""
 TABLE_TOP_M = -0.011
 """World z of the table top the bin and tray stand on (just under the bin floor slab)."""
 RESTING_GAP_M = 0.004
-RETREAT_WALL_CLEAR_M = 0.01
-"""A lift's back-out keeps the load this far from the bin walls (or no closer than it started)."""
 """Surfaces this close count as touching for :meth:`CollisionScene.resting_on` (the estimated
 surfaces are sampled about 5 mm apart)."""
+RETREAT_WALL_CLEAR_M = 0.01
+"""A lift's back-out keeps the load this far from the bin walls (or no closer than it started)."""
 
 
 @dataclasses.dataclass(frozen=True)

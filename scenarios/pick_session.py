@@ -46,10 +46,10 @@ PARK_Q_RAD = np.array([-1.2, -0.6, -0.9, 0.0, 1.5, 0.0])
 TOOLS = {"suction": ("suction",), "jaw": ("jaw",), "auto": ("suction", "jaw")}
 MAX_CONSECUTIVE_FAILURES = 3
 MAX_SHAKES = 2
-SETTLE_RADIUS_M = 0.10
-"""After a pick, the parts this close to where it was taken settle again; the rest stay frozen."""
 """Shakes of the bin in a row without a pick attempt in between (parts against a wall or in a
 corner, where no grasp is free, are thrown off it; a pick attempt starts the count again)."""
+SETTLE_RADIUS_M = 0.10
+"""After a pick, the parts this close to where it was taken settle again; the rest stay frozen."""
 PICK_SEGMENTS = (10, 20, 40, 64)
 """Segments the detector registers per pick (the largest first): the first count, and the next one
 whenever no grasp on those passes (a dense pile's largest segments are often all blocked); what is
