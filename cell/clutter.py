@@ -3,7 +3,8 @@
 Parts start on a grid of cells above the bin (no initial overlap), with uniformly random
 orientations, and fall in waves. Settling is judged by displacement over a window, not velocity
 (faceted parts report small velocities while at rest), with a timeout. Parts that end outside the
-bin are removed and recorded as escaped.
+bin are removed and recorded as escaped. A quiet window can end on a pile that has not found its
+rest, so :func:`rest_after_respawn` also checks the recorded pile the way every scene spawns it.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import logging
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cell.bin import BinSpec, inside_inner_volume, zone_of
+from cell.bin import BinSpec, inside_inner_volume, spawn_bin, zone_of
 from cell.occupancy import mean_footprint_m2, occupancy
 from cell.part_body import spawn_part
 from cell.part_catalog import get_part
@@ -36,6 +37,12 @@ class SettleParams:
     """Largest rotation of any part over one window."""
     timeout_s: float = 5.0
     """Give up (and report unsettled) after this much simulated time."""
+    rest_probe_s: float = 2.0
+    """The respawn rest check (:func:`rest_after_respawn`): simulated time with nothing touching the pile."""
+    rest_max_move_m: float = 5e-4
+    """Largest move of any part over the probe for the pile to count as at rest."""
+    rest_rounds: int = 8
+    """Probes at most; after a failed one the pile settles on and is recorded again."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,7 +79,9 @@ class Pile:
     occupancy: float
     """Share of the inner floor covered from above, [0, 1]."""
     settle: tuple[SettleReport, ...]
-    """One report per wave."""
+    """One report per wave, then one per failed rest probe."""
+    rest_moves_m: tuple[float, ...] = ()
+    """Largest move of any part in each respawn rest probe, metres (empty when not checked)."""
 
 
 def body_poses(world: World, body_ids) -> np.ndarray:
@@ -177,14 +186,51 @@ def spawn_pile(world: World, spec: BinSpec, mix: list[str], rng: np.random.Gener
         escaped += _remove_escaped(world, spec, body_names)
         if count is not None and dropped >= count:
             break
+    pile = _record(world, spec, body_names, tuple(escaped), tuple(reports))
+    log.info("pile: %d parts, %d escaped, occupancy %.2f", len(pile.parts), len(escaped), pile.occupancy)
+    return pile
+
+
+def _record(world: World, spec: BinSpec, body_names: dict[int, str], escaped: tuple[str, ...],
+            reports: tuple[SettleReport, ...]) -> Pile:
+    """The pile as it lies now in ``world``, parts in body-id order."""
     T_bin_world = inv_T(spec.T_world_bin)
     ids = sorted(body_names)
     poses = body_poses(world, ids)
     zones = zone_of(spec, (T_bin_world @ poses)[:, :3, 3]) if ids else []
     parts = tuple(PlacedPart(b, body_names[b], T, str(z)) for b, T, z in zip(ids, poses, zones))
-    occ = _occupancy_of(world, spec, body_names)
-    log.info("pile: %d parts, %d escaped, occupancy %.2f", len(parts), len(escaped), occ)
-    return Pile(parts=parts, escaped=tuple(escaped), occupancy=occ, settle=tuple(reports))
+    return Pile(parts=parts, escaped=escaped, occupancy=_occupancy_of(world, spec, body_names), settle=reports)
+
+
+def rest_after_respawn(spec: BinSpec, pile: Pile, params: SettleParams = SettleParams()) -> Pile:
+    """``pile`` recorded again until it stays at rest when spawned anew, as every scene spawns it.
+
+    A pile recorded mid-simulation rests partly on its contacts' solver state; spawned again at the
+    same poses it starts without that state, and a part held only by it slides, or pops out of an
+    overlap the old contacts held. Each round spawns the pile with its bin in a fresh World and
+    simulates ``params.rest_probe_s`` with nothing touching it. When no part moves
+    ``params.rest_max_move_m`` the pile is returned as it was spawned; otherwise it settles on from
+    there and is recorded again, for at most ``params.rest_rounds`` probes.
+    """
+    moves: list[float] = []
+    for _ in range(params.rest_rounds):
+        with World() as world:
+            spawn_bin(world, spec)
+            spawned = respawn_pile(world, pile)
+            body_names = {p.body_id: p.name for p in spawned.parts}
+            before = body_poses(world, body_names)
+            world.step(int(round(params.rest_probe_s / world.settings.time_step_s)))
+            after = body_poses(world, body_names)
+            if not np.all(np.isfinite(after)):
+                raise FloatingPointError("physics produced a non-finite pose in the pile's rest probe")
+            moves.append(float(np.linalg.norm(after[:, :3, 3] - before[:, :3, 3], axis=1).max(initial=0.0)))
+            if moves[-1] < params.rest_max_move_m:
+                return dataclasses.replace(pile, rest_moves_m=tuple(moves))
+            report = settle(world, list(body_names), params)
+            escaped = pile.escaped + tuple(_remove_escaped(world, spec, body_names))
+            pile = _record(world, spec, body_names, escaped, pile.settle + (report,))
+    log.warning("pile still moved %.1f mm in its last rest probe of %d", moves[-1] * 1000, len(moves))
+    return dataclasses.replace(pile, rest_moves_m=tuple(moves))
 
 
 def _pile_top_m(world: World, spec: BinSpec, body_names: dict[int, str]) -> float:
@@ -221,14 +267,15 @@ def pile_to_json(pile: Pile) -> dict:
     return {"parts": [{"body_id": p.body_id, "name": p.name, "T_world_part": p.T_world_part.tolist(), "zone": p.zone}
                       for p in pile.parts],
             "escaped": list(pile.escaped), "occupancy": pile.occupancy,
-            "settle": [dataclasses.asdict(r) for r in pile.settle]}
+            "settle": [dataclasses.asdict(r) for r in pile.settle], "rest_moves_m": list(pile.rest_moves_m)}
 
 
 def pile_from_json(d: dict) -> Pile:
     """The inverse of :func:`pile_to_json`."""
     parts = tuple(PlacedPart(int(p["body_id"]), str(p["name"]), np.array(p["T_world_part"], float), str(p["zone"]))
                   for p in d["parts"])
-    return Pile(parts, tuple(d["escaped"]), float(d["occupancy"]), tuple(SettleReport(**r) for r in d["settle"]))
+    return Pile(parts, tuple(d["escaped"]), float(d["occupancy"]), tuple(SettleReport(**r) for r in d["settle"]),
+                tuple(float(m) for m in d.get("rest_moves_m", ())))
 
 
 def respawn_pile(world: World, pile: Pile) -> Pile:

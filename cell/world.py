@@ -76,6 +76,10 @@ class PhysicsSettings:
     """Velocity damping of free bodies, 1/s (PyBullet's default 0.04 lets piles creep for seconds)."""
     angular_damping: float = 0.1
     """Angular velocity damping of free bodies, 1/s."""
+    friction_anchors: bool = True
+    """Bullet's friction anchors on every body: friction also corrects the drift of a contact point,
+    so a part at rest stays where it lies. Without them the velocity-level friction lets a respawned
+    dense pile creep: 6-32 of about 50 parts moved over 1 mm within 2 s with nothing touching them."""
 
 
 class World:
@@ -144,6 +148,7 @@ class World:
             restitution=s.restitution,
             linearDamping=s.linear_damping,
             angularDamping=s.angular_damping,
+            frictionAnchor=int(s.friction_anchors),
         )
 
     @contextlib.contextmanager

@@ -10,7 +10,8 @@ from scenarios.spec import load_scenario
 
 
 def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dict:
-    """Median wall time to simulate a scene's pile (drop + settle, bypassing the pile cache), to build
+    """Median wall time to simulate a scene's pile (drop, settle and the respawn rest check,
+    bypassing the pile cache; how many rest probes it took, and the largest move in the last), to build
     the scene from the settled pile (spawn + render + observe, what every later use of the seed
     costs), of the render alone, and of one physics step of the settled pile."""
     import numpy as np
@@ -19,7 +20,7 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
     from scenarios.scene import bin_spec, seed_streams
 
     s = load_scenario(scenario)
-    simulate, build, render, parts, steps, step_ms = [], [], [], [], [], []
+    simulate, build, render, parts, steps, step_ms, probes, moves = [], [], [], [], [], [], [], []
     for k in range(repeats):
         seed_k = scene_seed(seed, k)
         t0 = time.perf_counter()
@@ -36,6 +37,8 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
             scene.world.step(24)
             step_ms.append((time.perf_counter() - t2) / 24 * 1000)
             steps.append(sum(r.steps for r in pile.settle))
+            probes.append(len(pile.rest_moves_m))
+            moves.append(pile.rest_moves_m[-1] * 1000)
     return {
         "scenario": s.name, "repeats": repeats,
         "pile_simulation_s_median": statistics.median(simulate),
@@ -43,6 +46,8 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
         "render_s_median": statistics.median(render),
         "parts_median": statistics.median(parts),
         "settle_steps_median": statistics.median(steps),
+        "rest_probes_median": statistics.median(probes),
+        "rest_last_probe_move_mm_max": max(moves),
         "step_ms_resting_pile_median": statistics.median(step_ms),
         "resolution_px": [s.camera.width_px, s.camera.height_px],
     }

@@ -19,7 +19,7 @@ import numpy as np
 
 from cell.bin import BinSpec, spawn_bin
 from cell.cache import cache_dir, write_text_atomic
-from cell.clutter import Pile, SettleParams, pile_from_json, pile_to_json, spawn_pile
+from cell.clutter import Pile, SettleParams, pile_from_json, pile_to_json, rest_after_respawn, spawn_pile
 from cell.part_catalog import get_part
 from cell.world import World
 from scenarios.code_version import source_hash
@@ -59,9 +59,11 @@ def settled_pile(s: Scenario, spec: BinSpec, seed: int, rng: np.random.Generator
 
 def simulate_pile(s: Scenario, spec: BinSpec, rng: np.random.Generator,
                   settle_params: SettleParams = SettleParams()) -> Pile:
-    """Drop and settle the pile of ``s`` in a World of its own (no cache)."""
+    """Drop and settle the pile of ``s`` in a World of its own, then record it again until it stays
+    at rest when spawned anew (:func:`cell.clutter.rest_after_respawn`); no cache."""
     with World() as world:
         spawn_bin(world, spec)
         p = s.parts
-        return spawn_pile(world, spec, s.expanded_mix(), rng, count=p.count or None, fill_ratio=p.fill_ratio or None,
+        pile = spawn_pile(world, spec, s.expanded_mix(), rng, count=p.count or None, fill_ratio=p.fill_ratio or None,
                           max_parts=p.max_parts, weights=list(p.weights) or None, settle_params=settle_params)
+    return rest_after_respawn(spec, pile, settle_params)

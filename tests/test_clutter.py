@@ -76,3 +76,43 @@ def test_polygons_shrunk_together_are_shrunk_each_as_alone():
     assert np.allclose(out[4], out[0] + 7)
     apothem = np.linalg.norm(out[3] - 10, axis=1) * np.cos(np.pi / 6)  # a regular hexagon stays one
     assert len(out[3]) == 6 and np.allclose(apothem, 3.0 * np.cos(np.pi / 6) - 0.5)
+
+
+def _largest_move_after_respawn_m(spec, pile, seconds=2.0):
+    """Largest move of any part of ``pile`` over ``seconds`` after spawning it in a fresh World."""
+    from cell.clutter import body_poses, respawn_pile
+
+    with World() as w:
+        spawn_bin(w, spec)
+        ids = [p.body_id for p in respawn_pile(w, pile).parts]
+        before = body_poses(w, ids)
+        w.step(int(round(seconds / w.settings.time_step_s)))
+        return float(np.max(np.linalg.norm(body_poses(w, ids)[:, :3, 3] - before[:, :3, 3], axis=1)))
+
+
+def test_a_pile_recorded_off_rest_is_recorded_again_until_its_respawn_stays_still():
+    from cell.clutter import Pile, PlacedPart, rest_after_respawn
+
+    spec = BinSpec()
+    rest_z = 2e-4 - get_part("stepped_block").mesh.vertices[:, 2].min()  # lying flat, bin frame
+    lying = spec.T_world_bin @ make_T(t=[0.0, 0.0, rest_z])
+    hovering = spec.T_world_bin @ make_T(t=[0.08, 0.0, rest_z + 0.035])
+    names = ["stepped_block", "stepped_block"]
+    pile = Pile(tuple(PlacedPart(-1, n, T, "centre") for n, T in zip(names, [lying, hovering])), (), 0.1, ())
+    assert _largest_move_after_respawn_m(spec, pile) > 0.02
+    rested = rest_after_respawn(spec, pile)
+    assert rested.rest_moves_m[0] > 0.02 and rested.rest_moves_m[-1] < SettleParams().rest_max_move_m and len(rested.rest_moves_m) >= 2
+    assert len(rested.settle) == len(rested.rest_moves_m) - 1  # one settle per failed probe
+    z = [(inv_T(spec.T_world_bin) @ p.T_world_part)[2, 3] for p in rested.parts]
+    assert z[1] < rest_z + 0.003, f"the hovering block was not recorded where it fell: z = {z[1]:.3f} m"
+    assert _largest_move_after_respawn_m(spec, rested) < 1e-3
+    again = rest_after_respawn(spec, rested)  # at rest already: returned as it was, after one probe
+    assert len(again.rest_moves_m) == 1
+    assert all(np.array_equal(a.T_world_part, b.T_world_part) for a, b in zip(again.parts, rested.parts))
+
+
+def test_a_dense_pile_stays_still_when_spawned_again():
+    s = load_scenario("dense")
+    with build_scene(s, seed=11) as scene:
+        assert scene.pile.rest_moves_m and scene.pile.rest_moves_m[-1] < SettleParams().rest_max_move_m
+        assert _largest_move_after_respawn_m(scene.bin, scene.pile) < SettleParams().rest_max_move_m
