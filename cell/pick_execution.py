@@ -114,6 +114,16 @@ def contact_bodies(world, body: int, link: int | None = None) -> set[int]:
     return {c[2] for c in pts}
 
 
+def riding_on(world, body: int, part_bodies) -> set[int]:
+    """The parts of ``part_bodies`` in contact with ``body``, directly or through one another."""
+    parts, found, todo = set(part_bodies), set(), [body]
+    while todo:
+        for b in contact_bodies(world, todo.pop()) & parts - found - {body}:
+            found.add(b)
+            todo.append(b)
+    return found
+
+
 def clear_of(world, body: int, others, clearance_m: float) -> bool:
     """True when no link of ``body`` is within ``clearance_m`` of any body in ``others``."""
     return all(not world.p.getClosestPoints(body, o, clearance_m) for o in others)
@@ -252,9 +262,11 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
 
     t0 = time.perf_counter()
     # once the part is out of the bin nothing touches the pile: it is frozen until the release is
-    # over (Bullet's sleeping does not hold: a dense pile's contact jitter wakes it at once)
+    # over (Bullet's sleeping does not hold: a dense pile's contact jitter wakes it at once); parts
+    # riding on the carried one are not the pile, and a frozen rider is a wall in the tool's path
     carried = held()
-    with world.frozen([b for b in part_bodies if b != carried]):
+    riding = riding_on(world, carried, part_bodies) if carried >= 0 else set()
+    with world.frozen([b for b in part_bodies if b != carried and b not in riding]):
         if not rep.fault and rep.held_after_lift:
             follow(motions.transfer, grip_step)
             rep.held_after_transfer = held() >= 0

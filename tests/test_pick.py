@@ -10,7 +10,7 @@ from cell.clutter import settle
 from cell.part_body import spawn_part
 from cell.part_catalog import get_part
 from cell.pick_execution import (FREE_CLEARANCE_M, Motion, PickMotions, T_world_body, _check_physics, clear_of,
-                                 execute_pick, free_prefix)
+                                 contact_bodies, execute_pick, free_prefix, riding_on)
 from cell.se3 import make_T
 from cell.world import World
 from perception.object_model import from_part
@@ -92,6 +92,23 @@ def test_every_part_is_simulated_during_the_pick_unless_frozen_beyond_a_radius_b
     assert ok and fell_m > 0.03
     rep, (ok, _), fell_m = lone_pick("gearbox_housing", bystander_offset_m=offset, freeze_beyond_m=0.10)
     assert ok and fell_m == 0.0
+
+
+def test_the_parts_riding_on_the_carried_one_are_found_through_one_another():
+    # the transfer freezes the pile but not these: a rider frozen in mid-air is a wall in the tool's path
+    spec = BinSpec()
+    with World() as w:
+        bin_id = spawn_bin(w, spec).bin_id
+        T_bin = spec.T_world_bin
+        block = spawn_part(w, get_part("stepped_block"), T_bin @ make_T(t=[0.0, 0.0, 0.014]))
+        clip = spawn_part(w, get_part("c_clip"), T_bin @ make_T(t=[0.0, 0.0, 0.031]))
+        cap = spawn_part(w, get_part("hex_cap"), T_bin @ make_T(t=[0.0, 0.0, 0.045]))
+        apart = spawn_part(w, get_part("c_clip"), T_bin @ make_T(t=[0.12, 0.0, 0.004]))
+        settle(w, [block, clip, cap, apart])
+        parts = [block, clip, cap, apart]
+        assert block not in contact_bodies(w, cap) and bin_id in contact_bodies(w, block)
+        assert riding_on(w, block, parts) == {clip, cap}  # the cap through the clip; never the bin
+        assert riding_on(w, apart, parts) == set()
 
 
 def test_judge_gives_exactly_one_cause_in_a_fixed_order():
