@@ -210,9 +210,11 @@ def rest_after_respawn(spec: BinSpec, pile: Pile, params: SettleParams = SettleP
     overlap the old contacts held. Each round spawns the pile with its bin in a fresh World and
     simulates ``params.rest_probe_s`` with nothing touching it. When no part moves
     ``params.rest_max_move_m`` the pile is returned as it was spawned; otherwise it settles on from
-    there and is recorded again, for at most ``params.rest_rounds`` probes.
+    there and is recorded again, for at most ``params.rest_rounds`` probes (0: no check).
     """
     moves: list[float] = []
+    if params.rest_rounds <= 0:
+        return pile
     for _ in range(params.rest_rounds):
         with World() as world:
             spawn_bin(world, spec)

@@ -118,7 +118,7 @@ def riding_on(world, body: int, part_bodies) -> set[int]:
     """The parts of ``part_bodies`` in contact with ``body``, directly or through one another."""
     parts, found, todo = set(part_bodies), set(), [body]
     while todo:
-        for b in contact_bodies(world, todo.pop()) & parts - found - {body}:
+        for b in contact_bodies(world, todo.pop()) & (parts - found - {body}):
             found.add(b)
             todo.append(b)
     return found
@@ -206,7 +206,8 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     t0 = time.perf_counter()
     if jaw is not None:
         jaw.set_opening(motions.opening_m)
-        for b in part_bodies:  # the other half of the fingers' friction anchors (see Arm)
+        for b in part_bodies:  # the other half of the fingers' friction anchors (see Arm), even where
+            # PhysicsSettings.friction_anchors has them off
             p.changeDynamics(b, -1, frictionAnchor=1)
     arm.set_q(motions.to_pregrasp.q_rad[-1])
     rep.seconds["free"] = time.perf_counter() - t0

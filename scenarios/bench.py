@@ -38,7 +38,7 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
             step_ms.append((time.perf_counter() - t2) / 24 * 1000)
             steps.append(sum(r.steps for r in pile.settle))
             probes.append(len(pile.rest_moves_m))
-            moves.append(pile.rest_moves_m[-1] * 1000)
+            moves.extend(pile.rest_moves_m[-1:])
     return {
         "scenario": s.name, "repeats": repeats,
         "pile_simulation_s_median": statistics.median(simulate),
@@ -47,7 +47,7 @@ def bench_scene(scenario: str = "dense", repeats: int = 3, seed: int = 0) -> dic
         "parts_median": statistics.median(parts),
         "settle_steps_median": statistics.median(steps),
         "rest_probes_median": statistics.median(probes),
-        "rest_last_probe_move_mm_max": max(moves),
+        "rest_last_probe_move_mm_max": max(moves) * 1000 if moves else None,
         "step_ms_resting_pile_median": statistics.median(step_ms),
         "resolution_px": [s.camera.width_px, s.camera.height_px],
     }

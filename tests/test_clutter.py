@@ -101,7 +101,8 @@ def test_a_pile_recorded_off_rest_is_recorded_again_until_its_respawn_stays_stil
     pile = Pile(tuple(PlacedPart(-1, n, T, "centre") for n, T in zip(names, [lying, hovering])), (), 0.1, ())
     assert _largest_move_after_respawn_m(spec, pile) > 0.02
     rested = rest_after_respawn(spec, pile)
-    assert rested.rest_moves_m[0] > 0.02 and rested.rest_moves_m[-1] < SettleParams().rest_max_move_m and len(rested.rest_moves_m) >= 2
+    assert len(rested.rest_moves_m) >= 2 and rested.rest_moves_m[0] > 0.02
+    assert rested.rest_moves_m[-1] < SettleParams().rest_max_move_m
     assert len(rested.settle) == len(rested.rest_moves_m) - 1  # one settle per failed probe
     z = [(inv_T(spec.T_world_bin) @ p.T_world_part)[2, 3] for p in rested.parts]
     assert z[1] < rest_z + 0.003, f"the hovering block was not recorded where it fell: z = {z[1]:.3f} m"
