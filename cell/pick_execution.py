@@ -5,16 +5,16 @@ the path to the pre-grasp, and the straight approach for as long as every link o
 ``FREE_CLEARANCE_M`` from every part and the bin in physics (a distance query, not the planner's
 belief); from there into contact, the grasp, the lift, the transfer while holding and the release
 are simulated step by step. Contacts of the arm with the bin and with other parts, the seal or
-finger gap, and any loss of the part are recorded. During the grasp and lift every part is
-simulated (optionally only those within ``freeze_beyond_m`` of the target: faster, but a frozen
-part is an immovable wall to the ones the pick pushes); the parts that have come to rest are frozen
-once the lifted part and the arm are clear of them, and the whole pile during the transfer and release
-(nothing touches it then), which keeps a dense pile's step cost down.
+finger gap, and any loss of the part are recorded. During the grasp and lift the other parts sleep
+(are frozen) until the arm or a moving part touches them, then they are simulated
+(:mod:`cell.sleeping`; optionally those farther than ``freeze_beyond_m`` from the target never
+wake: a frozen part is an immovable wall to the ones the pick pushes); the awake parts that have
+come to rest sleep again once the lifted part and the arm are clear of them, and the whole pile
+during the transfer and release (nothing touches it then), which keeps a dense pile's step cost down.
 A physics blow-up (non-finite state, a body moving faster than 10 m/s) ends the pick as a fault.
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import time
 
@@ -23,15 +23,13 @@ import numpy as np
 from cell.arm import HOME_Q_RAD, Arm
 from cell.bin import BinSpec, inside_inner_volume, inside_tray
 from cell.se3 import T_from_pos_quat, inv_T, transform_points
+from cell.sleeping import SleepingParts, at_rest, contact_bodies, resting_on_something
 from cell.tools import ParallelJaw, SuctionCup
 
 MAX_SPEED_M_S = 10.0
 RELEASE_SETTLE_S = 0.8
 FREE_CLEARANCE_M = 0.015
 """Closer than this to a part or the bin, the arm's motion is simulated instead of teleported."""
-REST_SPEED_M_S = 0.005
-REST_SPIN_RAD_S = 0.05
-"""Below both, a part near the target counts as resting and may sleep once the arm is clear of it."""
 NEARBY_M = 0.30
 """Bodies whose centre is this close to the target are the ones a clearance query looks at."""
 
@@ -85,6 +83,8 @@ class ExecutionReport:
     lift_clear_after_s: float | None = None
     """Simulated seconds into the lift after which arm and part were clear of the pile (None: never);
     from then on the simulated parts sleep (are frozen) as they come to rest."""
+    parts_woken: int = 0
+    """How many times during the grasp and lift a sleeping part was woken by a touch."""
     seconds: dict = dataclasses.field(default_factory=dict)
 
 
@@ -98,20 +98,6 @@ def _check_physics(world, bodies) -> str:
         if np.linalg.norm(lin) > MAX_SPEED_M_S:
             return f"body {b} moves at {np.linalg.norm(lin):.1f} m/s"
     return ""
-
-
-def at_rest(world, body: int) -> bool:
-    """The body moves slower than ``REST_SPEED_M_S`` and turns slower than ``REST_SPIN_RAD_S``."""
-    lin, ang = world.p.getBaseVelocity(body)
-    return np.linalg.norm(lin) < REST_SPEED_M_S and np.linalg.norm(ang) < REST_SPIN_RAD_S
-
-
-def contact_bodies(world, body: int, link: int | None = None) -> set[int]:
-    """The bodies in contact with ``body`` (with its link ``link`` if given), from one contact query
-    rather than one per other body."""
-    p = world.p
-    pts = p.getContactPoints(bodyA=body) if link is None else p.getContactPoints(bodyA=body, linkIndexA=link)
-    return {c[2] for c in pts}
 
 
 def riding_on(world, body: int, part_bodies) -> set[int]:
@@ -154,10 +140,12 @@ def body_position(world, body: int) -> np.ndarray:
 
 def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_bodies: list[int],
                  bin_body: int, spec: BinSpec, park_q: np.ndarray = HOME_Q_RAD,
-                 freeze_beyond_m: float | None = None) -> ExecutionReport:
+                 freeze_beyond_m: float | None = None, sleep_until_touched: bool = True) -> ExecutionReport:
     """Run the pick in ``world``; the arm ends (teleported) at ``park_q``. With ``freeze_beyond_m``
     (m), parts whose centre is farther than that from the target's stay frozen while it is taken
-    out; None simulates them all."""
+    out; None simulates them all. With ``sleep_until_touched`` the other parts sleep until the arm
+    or a moving part touches them (:class:`cell.sleeping.SleepingParts`); otherwise they are all
+    awake from the start."""
     rep = ExecutionReport()
     p = world.p
     cup = SuctionCup(arm) if motions.tool == "suction" else None
@@ -217,7 +205,9 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     far = [b for b in part_bodies if freeze_beyond_m is not None and dist[b] > freeze_beyond_m]
     near = [b for b in part_bodies if b not in far]
     nearby = [bin_body] + [b for b in part_bodies if dist[b] <= NEARBY_M]
-    with world.frozen(far), contextlib.ExitStack() as lifted_clear:
+    sleepers = resting_on_something(world, [b for b in near if b != target_body]) if sleep_until_touched else []
+    with world.frozen(far), SleepingParts(world, sleepers, movers=[arm.body]) as sleeping:
+        sleeping.track([b for b in near if b not in sleepers])
         t0 = time.perf_counter()
         k_free = free_prefix(world, arm, motions.approach, nearby)
         rep.approach_teleported_s = float(motions.approach.times_s[k_free])
@@ -232,7 +222,7 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
 
         t0 = time.perf_counter()
         if not rep.fault:
-            lift_steps, asleep = [0], set()
+            lift_steps = [0]
 
             def on_lift():
                 grip_step()
@@ -249,17 +239,15 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
                     if clear_of(world, arm.body, rest, FREE_CLEARANCE_M) and (b < 0 or clear_of(world, b, rest, FREE_CLEARANCE_M)):
                         rep.lift_clear_after_s = lift_steps[0] * world.settings.time_step_s
                 if rep.lift_clear_after_s is not None:
-                    # nothing the arm moves touches them any more: the parts near the target that
-                    # have come to rest sleep (static); those still moving are simulated on
-                    resting = [o for o in near if o != b and o not in asleep and at_rest(world, o)]
-                    if resting:
-                        lifted_clear.enter_context(world.frozen(resting))
-                        asleep.update(resting)
+                    # nothing the arm moves touches them any more: the awake parts that have come
+                    # to rest sleep again; those still moving are simulated on
+                    sleeping.sleep([o for o in sleeping.awake if o != b and at_rest(world, o)])
             follow(motions.lift, on_lift, from_here=True)
             rep.held_after_lift = held() >= 0 and rep.grasped_body >= 0
             if rep.grasped_body >= 0 and not rep.held_after_lift:
                 rep.lost_in = "lift"
         rep.seconds["lift"] = time.perf_counter() - t0
+        rep.parts_woken = sleeping.woken
 
     t0 = time.perf_counter()
     # once the part is out of the bin nothing touches the pile: it is frozen until the release is

@@ -101,6 +101,8 @@ class World:
             deterministicOverlappingPairs=1,
         )
         self.sim_time_s = 0.0
+        self.step_hooks: list = []
+        """Callables run after every physics step (see :class:`cell.sleeping.SleepingParts`)."""
 
     # -- lifetime -------------------------------------------------------------------------------
     def close(self) -> None:
@@ -123,9 +125,11 @@ class World:
 
     # -- stepping and state ---------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
-        """Advance the simulation by ``n`` fixed steps."""
+        """Advance the simulation by ``n`` fixed steps, running ``step_hooks`` after each."""
         for _ in range(n):
             self.p.stepSimulation()
+            for hook in self.step_hooks:
+                hook()
         self.sim_time_s += n * self.settings.time_step_s
 
     def save_state(self) -> int:
@@ -151,19 +155,28 @@ class World:
             frictionAnchor=int(s.friction_anchors),
         )
 
+    def freeze(self, body: int) -> tuple[float, tuple]:
+        """Make a body static (its resting contacts then cost nothing) and stop it; returns its
+        (mass, inertia) for :meth:`thaw`."""
+        saved = self.p.getDynamicsInfo(body, -1)[:3:2]
+        self.p.changeDynamics(body, -1, mass=0.0)
+        # a zero-mass body keeps its velocity: a resting part's jitter would drift it, static,
+        # into its neighbours for as long as it is frozen
+        self.p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        return saved
+
+    def thaw(self, body: int, saved: tuple[float, tuple]) -> None:
+        """Give a frozen body back the (mass, inertia) :meth:`freeze` returned, at rest."""
+        mass, inertia = saved
+        self.p.changeDynamics(body, -1, mass=mass, localInertiaDiagonal=inertia)
+        self.p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+
     @contextlib.contextmanager
     def frozen(self, body_ids):
-        """Make bodies static for the duration (their resting contacts then cost nothing); their
-        mass and inertia are restored afterwards, and their velocities zeroed on both sides."""
-        saved = {b: self.p.getDynamicsInfo(b, -1)[:3:2] for b in body_ids}
-        for b in saved:
-            self.p.changeDynamics(b, -1, mass=0.0)
-            # a zero-mass body keeps its velocity: a resting part's jitter would drift it, static,
-            # into its neighbours for as long as it is frozen
-            self.p.resetBaseVelocity(b, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        """Bodies static for the duration (:meth:`freeze`), thawed afterwards."""
+        saved = {b: self.freeze(b) for b in body_ids}
         try:
             yield
         finally:
-            for b, (mass, inertia) in saved.items():
-                self.p.changeDynamics(b, -1, mass=mass, localInertiaDiagonal=inertia)
-                self.p.resetBaseVelocity(b, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+            for b, s in saved.items():
+                self.thaw(b, s)

@@ -231,7 +231,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
                 rep = execute_pick(world, arm, PickMotions(plan.tool, mot(plan.to_pregrasp), mot(plan.approach),
                                                            mot(plan.lift), mot(plan.transfer), plan.opening_m),
                                    body, remaining, scene.bodies.bin_id, spec, park_q=PARK_Q_RAD,
-                                   freeze_beyond_m=s.execution.freeze_beyond_mm * 1e-3 or None)
+                                   freeze_beyond_m=s.execution.freeze_beyond_mm * 1e-3 or None,
+                                   sleep_until_touched=s.execution.sleep_until_touched)
             facts = _facts(plan, rep, prop, gts[prop.gt_index], model, T_world_cam @ T_ref[key],
                            T_world_cam @ gts[prop.gt_index].T_cam_part, obs.depth_m, body)
             ok, cause = judge(facts)
