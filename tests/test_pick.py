@@ -10,8 +10,9 @@ from cell.clutter import settle
 from cell.part_body import spawn_part
 from cell.part_catalog import get_part
 from cell.pick_execution import (FREE_CLEARANCE_M, Motion, PickMotions, T_world_body, _check_physics, clear_of,
-                                 contact_bodies, execute_pick, free_prefix, riding_on)
+                                 execute_pick, free_prefix, riding_on)
 from cell.se3 import make_T
+from cell.sleeping import contact_bodies
 from cell.world import World
 from perception.object_model import from_part
 from planner.collision_scene import CollisionScene, EstimatedPart

@@ -53,19 +53,6 @@ def test_the_cached_client_binds_each_function_to_its_own_world():
         assert "getNumBodies" in vars(a.p) and vars(a.p)["getNumBodies"].keywords == {"physicsClientId": a.p._client}
 
 
-def test_contact_bodies_lists_what_touches_a_body_from_one_query(world):
-    from cell.pick_execution import contact_bodies
-
-    p = world.p
-    floor = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[1, 1, 0.1]), basePosition=[0, 0, -0.1])
-    box = [p.createMultiBody(1, p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05] * 3), basePosition=[x, 0, 0.049])
-           for x in (0.0, 0.3)]
-    world.step(5)
-    assert contact_bodies(world, floor) == set(box)
-    assert contact_bodies(world, box[0]) == {floor} == contact_bodies(world, box[1])
-    assert all(bool(p.getContactPoints(floor, b)) for b in box)
-
-
 def test_a_damaged_cached_part_file_is_written_again_and_the_part_spawns(tmp_path, monkeypatch):
     from cell.part_body import part_files, spawn_part
     from cell.part_catalog import get_part
