@@ -3,9 +3,12 @@
 Bullet's own deactivation does not hold in a dense pile: its contact jitter wakes the whole island at
 once, and a pile awake is the largest cost of a pick (dense seed 0, 52 parts, one core: 12.1 ms a
 step with every part awake, 2.7 ms with the ten nearest the centre awake and the rest frozen). Here a
-sleeping part is frozen (:meth:`cell.world.World.freeze`); after every step each awake part that
-moves, and each of the ``movers`` (the arm), wakes the sleeping parts it has contact points with.
-Bullet reports contact points a little before bodies touch, so a part wakes as it is reached, at rest.
+sleeping part is frozen (:meth:`cell.world.World.freeze`); after every step each of the ``movers``
+(the arm), and each awake part faster than ``WAKE_SPEED_M_S`` or turning faster than
+``WAKE_SPIN_RAD_S``, wakes the sleeping parts it has contact points with. Bullet reports contact
+points a little before bodies touch, so a part wakes as it is reached, at rest. A part woken from a
+pile settles into its neighbours at a few mm/s; waking on that (the rest speed) woke the whole pile
+in a cascade, hundreds of wakes a pick. Slower pushes meet a sleeping part as a wall.
 """
 from __future__ import annotations
 
@@ -13,9 +16,12 @@ import numpy as np
 
 from cell.world import World
 
-WAKE_SPEED_M_S = 0.005
-WAKE_SPIN_RAD_S = 0.05
-"""An awake part faster than either wakes the sleeping parts it touches (and counts as moving)."""
+REST_SPEED_M_S = 0.005
+REST_SPIN_RAD_S = 0.05
+"""Slower than both, a part is at rest (and may sleep)."""
+WAKE_SPEED_M_S = 0.02
+WAKE_SPIN_RAD_S = 0.2
+"""An awake part faster than either wakes the sleeping parts it touches."""
 
 
 def contact_bodies(world: World, body: int, link: int | None = None) -> set[int]:
@@ -26,10 +32,14 @@ def contact_bodies(world: World, body: int, link: int | None = None) -> set[int]
     return {c[2] for c in pts}
 
 
-def at_rest(world: World, body: int) -> bool:
-    """The body moves slower than ``WAKE_SPEED_M_S`` and turns slower than ``WAKE_SPIN_RAD_S``."""
+def _slower_than(world: World, body: int, speed_m_s: float, spin_rad_s: float) -> bool:
     lin, ang = world.p.getBaseVelocity(body)
-    return np.linalg.norm(lin) < WAKE_SPEED_M_S and np.linalg.norm(ang) < WAKE_SPIN_RAD_S
+    return np.linalg.norm(lin) < speed_m_s and np.linalg.norm(ang) < spin_rad_s
+
+
+def at_rest(world: World, body: int) -> bool:
+    """The body moves slower than ``REST_SPEED_M_S`` and turns slower than ``REST_SPIN_RAD_S``."""
+    return _slower_than(world, body, REST_SPEED_M_S, REST_SPIN_RAD_S)
 
 
 def resting_on_something(world: World, bodies) -> list[int]:
@@ -63,7 +73,7 @@ class SleepingParts:
         self._saved.clear()
 
     def track(self, bodies) -> None:
-        """Watch awake ``bodies`` too: when they move, the sleeping parts they touch wake."""
+        """Watch awake ``bodies`` too: when they move fast enough, the sleeping parts they touch wake."""
         self.awake += [b for b in bodies if b not in self._saved and b not in self.awake]
 
     def sleep(self, bodies) -> None:
@@ -82,7 +92,8 @@ class SleepingParts:
     def _after_step(self) -> None:
         if not self._saved:
             return
-        moving = self.movers + [b for b in self.awake if not at_rest(self.world, b)]
+        moving = self.movers + [b for b in self.awake
+                                if not _slower_than(self.world, b, WAKE_SPEED_M_S, WAKE_SPIN_RAD_S)]
         for m in moving:
             for b in contact_bodies(self.world, m) & self._saved.keys():
                 self._wake(b)

@@ -4,7 +4,8 @@ A pick succeeds only when the intended part left the bin and rests in the tray. 
 rule that holds names the cause:
 
 1. ``sim_fault``: the physics produced a non-finite state or a body faster than 10 m/s, or the part
-   left both the bin and the tray without having been held (it flew off the pile).
+   left both the bin and the tray while the tool held neither it nor another part (it flew off the
+   pile; one carried out on a wrongly taken part is that part's failure, rule 5).
 2. ``planning_rejection``: no candidate had a collision-free, reachable grasp and path (no motion).
 3. ``wall_contact``: the arm or tool touched the bin during approach, grasp or lift, or the held
    part caught on a wall while being lifted out.
@@ -62,7 +63,7 @@ class PickFacts:
 
 def judge(f: PickFacts) -> tuple[bool, str]:
     """(success, cause); cause is '' on success, else exactly one of :data:`CAUSES`."""
-    if f.fault or (f.target_left_cell and not f.grasped_target):
+    if f.fault or (f.target_left_cell and not (f.grasped_target or f.grasped_other)):
         return False, "sim_fault"
     if not f.planned:
         return False, "planning_rejection"

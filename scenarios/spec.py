@@ -137,8 +137,9 @@ class ExecutionSection:
                                       "among wedged parts fail more (the README's Picking measures 100 mm); 0: every part "
                                       "is simulated", 0, 2000)
     sleep_until_touched: bool = _f(True, "during the grasp and lift the other parts sleep (are static) until the arm or "
-                                         "a moving part touches them: a dense pile's step costs a quarter; false: every "
-                                         "part is simulated from the start")
+                                         "a part faster than 2 cm/s touches them (slower pushes meet a wall): a dense "
+                                         "pile's picks execute about twice as fast; false: every part "
+                                         "is simulated from the start")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -128,6 +128,9 @@ def test_judge_gives_exactly_one_cause_in_a_fixed_order():
     assert judge(PickFacts(planned=True, grasp_state="sealed", grasped_target=True, lost_in="transfer",
                            target_left_cell=True)) == (False, "gripper_slip")
     assert judge(PickFacts(planned=True, grasp_state="rim_miss", target_left_cell=True)) == (False, "sim_fault")
+    # carried out of the cell on the neighbour the jaw took instead: that neighbour's failure, not physics
+    assert judge(PickFacts(planned=True, tool="jaw", grasp_state="closed", grasped_other=True, lost_in="transfer",
+                           target_left_cell=True)) == (False, "residual_occlusion")
     assert judge(PickFacts(planned=True, grasp_state="sealed", grasped_other=True)) == (False, "residual_occlusion")
 
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cell.sleeping import SleepingParts, at_rest, contact_bodies, resting_on_something
+from cell.sleeping import WAKE_SPEED_M_S, SleepingParts, at_rest, contact_bodies, resting_on_something
 
 
 def box(world, half_m, pos_m, mass_kg=0.2):
@@ -67,3 +67,16 @@ def test_a_mover_wakes_what_it_pushes_and_a_part_back_at_rest_can_sleep_again(fl
         w.step(240)
         sleeping.sleep([b for b in sleeping.awake if at_rest(w, b)])
         assert target not in sleeping.awake and w.p.getDynamicsInfo(target, -1)[0] == 0.0
+
+
+def test_a_part_settling_slowly_into_a_sleeping_one_does_not_wake_it(floor_world):
+    """The cascade: a woken part settles into its neighbours at a few mm/s; waking on that woke whole piles."""
+    w = floor_world
+    sleeper, creeper = settled(w, [box(w, 0.03, [0, 0, 0.03]), box(w, 0.03, [-0.0605, 0, 0.03])])
+    w.p.changeDynamics(creeper, -1, lateralFriction=0.0)  # it slides on at the speed given
+    with SleepingParts(w, [sleeper]) as sleeping:
+        sleeping.track([creeper])
+        for _ in range(120):
+            w.p.resetBaseVelocity(creeper, [WAKE_SPEED_M_S / 2, 0, 0])
+            w.step()
+        assert sleeper in contact_bodies(w, creeper) and sleeping.woken == 0
