@@ -142,3 +142,10 @@ def test_every_part_is_simulated_by_default_and_freezing_far_parts_is_a_sweepabl
         parse_scenario(GOOD + "[execution]\nfreeze_beyond_mm = -5\n", "s.toml")
     s = parse_scenario(GOOD + '[sweep]\nparameter = "execution.freeze_beyond_mm"\nvalues = [0, 100]\n')
     assert [lvl.execution.freeze_beyond_mm for _, lvl in s.sweep_levels()] == [0.0, 100.0]
+
+
+def test_parts_sleep_until_touched_by_default_and_the_awake_cell_is_a_key_away():
+    assert parse_scenario(GOOD).execution.sleep_until_touched is True
+    assert parse_scenario(GOOD + "[execution]\nsleep_until_touched = false\n").execution.sleep_until_touched is False
+    with pytest.raises(ScenarioError, match="execution.sleep_until_touched.*true or false"):
+        parse_scenario(GOOD + "[execution]\nsleep_until_touched = 1\n", "s.toml")
