@@ -22,7 +22,7 @@ from scenarios.pick_session import PARK_Q_RAD, grasp_errors
 
 
 def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = False, bystander_offset_m=None,
-              freeze_beyond_m=None):
+              freeze_beyond_m=None, sleep_until_touched: bool = True):
     """Pick one part lying alone in the bin, planning on its true pose shifted by ``offset_m``;
     ``check_free_prefix`` also checks where the kinematic part of the approach ends. With
     ``bystander_offset_m`` a cap the planner does not know of is held still that far from the
@@ -60,7 +60,7 @@ def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = Fal
             arm.set_q(PARK_Q_RAD)
         rep = execute_pick(w, arm, PickMotions("suction", mot(plan.to_pregrasp), mot(plan.approach), mot(plan.lift),
                                                mot(plan.transfer)), body, [body, *others], bodies.bin_id, spec,
-                           park_q=PARK_Q_RAD, freeze_beyond_m=freeze_beyond_m)
+                           park_q=PARK_Q_RAD, freeze_beyond_m=freeze_beyond_m, sleep_until_touched=sleep_until_touched)
         gerr, aerr = grasp_errors(plan, T_est, T_true, from_part(1, m))
         facts = PickFacts(planned=True, fault=rep.fault, target_in_tray=rep.target_in_tray,
                           robot_bin_contact=rep.robot_bin_contact, load_bin_contact=rep.load_bin_contact,
@@ -93,6 +93,15 @@ def test_every_part_is_simulated_during_the_pick_unless_frozen_beyond_a_radius_b
     assert ok and fell_m > 0.03
     rep, (ok, _), fell_m = lone_pick("gearbox_housing", bystander_offset_m=offset, freeze_beyond_m=0.10)
     assert ok and fell_m == 0.0
+
+
+def test_a_part_resting_beside_the_target_sleeps_until_the_lifted_target_touches_it():
+    # the housing is 48 x 42 x 28 mm, the cap 48 mm across and 18 mm high: beside it on the floor
+    # they touch, 10 cm away nothing reaches the cap
+    rep, (ok, _), _ = lone_pick("gearbox_housing", bystander_offset_m=(0.0485, 0.0, -0.005))
+    assert ok and rep.parts_woken >= 1
+    rep, (ok, _), _ = lone_pick("gearbox_housing", bystander_offset_m=(0.10, 0.0, -0.005))
+    assert ok and rep.parts_woken == 0
 
 
 def test_the_parts_riding_on_the_carried_one_are_found_through_one_another():
