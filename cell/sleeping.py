@@ -1,7 +1,7 @@
 """Parts that sleep (are static) until something moving touches them.
 
-Bullet's own deactivation does not hold in a dense pile: its contact jitter wakes the whole island at
-once, and a pile awake is the largest cost of a pick (dense seed 0, 52 parts, one core: 12.1 ms a
+Bullet's own sleeping deactivates whole simulation islands (a pile in contact is one; not tried
+here), and a pile awake is the largest cost of a pick (dense seed 0, 52 parts, one core: 12.1 ms a
 step with every part awake, 2.7 ms with the ten nearest the centre awake and the rest frozen). Here a
 sleeping part is frozen (:meth:`cell.world.World.freeze`); after every step each of the ``movers``
 (the arm), and each awake part faster than ``WAKE_SPEED_M_S`` or turning faster than
