@@ -138,8 +138,8 @@ class ExecutionSection:
                                       "is simulated", 0, 2000)
     sleep_until_touched: bool = _f(True, "during the grasp and lift the other parts sleep (are static) until the arm or "
                                          "a part faster than 2 cm/s touches them (slower pushes meet a wall): a dense "
-                                         "pile's picks execute about twice as fast; false: every part "
-                                         "is simulated from the start")
+                                         "pick's execute stage takes about a third as long; false: every "
+                                         "part is simulated from the start")
 
 
 @dataclasses.dataclass(frozen=True)
