@@ -65,8 +65,8 @@ def _phase_medians(rows: list[dict]) -> dict:
 
 def bench_pick(scenario: str = "dense", picks: int = 10, seed: int = 0, refiner: str = "oracle") -> dict:
     """Median wall time per pick and per stage over ``picks`` picks (scenes of ``scenario`` from
-    ``seed`` on, as many as needed), per tool the median of each phase of the execute stage,
-    picks per minute on this process's one core, and the median wall time of a whole scene session
+    ``seed`` on, as many as needed), per tool the median of each phase of the execute stage, the
+    median count of sleeping parts woken per pick, picks per minute on this process's one core, and the median wall time of a whole scene session
     (build + settle + every pick)."""
     from scenarios.live_refiner import pick_refiner
     from scenarios.pick_session import pick_scene
@@ -90,6 +90,7 @@ def bench_pick(scenario: str = "dense", picks: int = 10, seed: int = 0, refiner:
         "pick_s_median": med,
         "stage_s_median": {st: statistics.median(r["seconds"].get(st, 0.0) for r in rows) for st in stages},
         "execute_phase_s_median": _phase_medians(rows),
+        "parts_woken_median": statistics.median(r["parts_woken"] for r in rows) if rows else 0,
         "picks_per_minute_one_core": 60.0 / med if per_pick else 0.0,
         "scene_session_s_median": statistics.median(scene_s) if scene_s else float("nan"),
         "success_share": sum(r["success"] for r in rows) / max(len(rows), 1),

@@ -80,6 +80,9 @@ class PickRecord:
     facts: dict
     execute_phases: dict = dataclasses.field(default_factory=dict)
     """Wall time of the execution phases: free, grasp, lift, transfer (incl. release), settle."""
+    parts_woken: int = 0
+    """How many times during the grasp and lift a sleeping part was woken by a touch (see
+    :class:`cell.sleeping.SleepingParts`); 0 when nothing was executed."""
     candidate: int = -1
     """Index into the frame's candidates of the one picked (or rejected)."""
 
@@ -247,7 +250,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             rec = PickRecord(k, model.name, model.family, str(zone_of(spec, p_bin)[0]), occupancy_before,
                              plan.tool if plan else TOOLS[tool][0], ok, cause, row["refined"]["te_mm"],
                              row["refined"]["re_deg"], row["refined"]["adds_mm"], row["coarse"]["te_mm"],
-                             row["coarse"]["re_deg"], float(conf[key]), sec, dataclasses.asdict(facts), phases, int(key))
+                             row["coarse"]["re_deg"], float(conf[key]), sec, dataclasses.asdict(facts), phases,
+                             rep.parts_woken if rep is not None else 0, int(key))
             record["picks"].append(dataclasses.asdict(rec))
             if on_pick is not None:
                 on_pick(rec, plan, (clean.rgb, T0[key], T_ref[key], model) if keep_images else None)

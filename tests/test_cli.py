@@ -59,6 +59,7 @@ def test_bench_pick_times_a_pick_by_stage_and_execute_phase():
     (tool, phases), = out["execute_phase_s_median"].items()  # one pick, one tool
     assert tool in ("suction", "jaw") and phases["grasp"] > 0
     assert sum(phases.values()) <= stages["execute"] + 1e-6  # the phases are parts of the stage
+    assert out["parts_woken_median"] >= 0
 
 
 def test_a_negative_seed_zero_counts_and_zero_epochs_are_refused_by_name(tmp_path):
