@@ -66,8 +66,8 @@ def _phase_medians(rows: list[dict]) -> dict:
 def bench_pick(scenario: str = "dense", picks: int = 10, seed: int = 0, refiner: str = "oracle") -> dict:
     """Median wall time per pick and per stage over ``picks`` picks (scenes of ``scenario`` from
     ``seed`` on, as many as needed), per tool the median of each phase of the execute stage, the
-    median count of sleeping parts woken per pick, picks per minute on this process's one core, and the median wall time of a whole scene session
-    (build + settle + every pick)."""
+    median count of sleeping parts woken per pick, picks per minute on this process's one core, and
+    the median wall time of a whole scene session (build + settle + every pick)."""
     from scenarios.live_refiner import pick_refiner
     from scenarios.pick_session import pick_scene
 

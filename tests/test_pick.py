@@ -22,7 +22,7 @@ from scenarios.pick_session import PARK_Q_RAD, grasp_errors
 
 
 def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = False, bystander_offset_m=None,
-              freeze_beyond_m=None, sleep_until_touched: bool = True):
+              freeze_beyond_m=None):
     """Pick one part lying alone in the bin, planning on its true pose shifted by ``offset_m``;
     ``check_free_prefix`` also checks where the kinematic part of the approach ends. With
     ``bystander_offset_m`` a cap the planner does not know of is held still that far from the
@@ -60,7 +60,7 @@ def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = Fal
             arm.set_q(PARK_Q_RAD)
         rep = execute_pick(w, arm, PickMotions("suction", mot(plan.to_pregrasp), mot(plan.approach), mot(plan.lift),
                                                mot(plan.transfer)), body, [body, *others], bodies.bin_id, spec,
-                           park_q=PARK_Q_RAD, freeze_beyond_m=freeze_beyond_m, sleep_until_touched=sleep_until_touched)
+                           park_q=PARK_Q_RAD, freeze_beyond_m=freeze_beyond_m)
         gerr, aerr = grasp_errors(plan, T_est, T_true, from_part(1, m))
         facts = PickFacts(planned=True, fault=rep.fault, target_in_tray=rep.target_in_tray,
                           robot_bin_contact=rep.robot_bin_contact, load_bin_contact=rep.load_bin_contact,
