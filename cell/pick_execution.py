@@ -206,7 +206,7 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     near = [b for b in part_bodies if b not in far]
     nearby = [bin_body] + [b for b in part_bodies if dist[b] <= NEARBY_M]
     sleepers = resting_on_something(world, [b for b in near if b != target_body]) if sleep_until_touched else []
-    with world.frozen(far), SleepingParts(world, sleepers, movers=[arm.body]) as sleeping:
+    with world.frozen(far), SleepingParts(world, sleepers, movers=[arm.body], keep_awake=[target_body]) as sleeping:
         sleeping.track([b for b in near if b not in sleepers])
         t0 = time.perf_counter()
         k_free = free_prefix(world, arm, motions.approach, nearby)

@@ -9,11 +9,17 @@ sleeping part is frozen (:meth:`cell.world.World.freeze`); after every step each
 points a little before bodies touch, so a part wakes as it is reached, at rest. A part woken from a
 pile settles into its neighbours at a few mm/s; waking on that (the rest speed) woke the whole pile
 in a cascade, hundreds of wakes a pick. Slower pushes meet a sleeping part as a wall.
+
+A woken part sleeps again once it has been at rest for ``RESLEEP_AFTER_S`` while touching no mover
+and none of the ``keep_awake`` parts (the target): most of the parts a pick wakes are nudged and
+stop, and simulated on at rest they cost as much as moving ones (dense seed 0, 10 picks: a mean of 3
+awake parts moving against 9 awake at rest).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from cell.clutter import SettleParams, SettleReport, settle
 from cell.world import World
 
 REST_SPEED_M_S = 0.005
@@ -22,6 +28,13 @@ REST_SPIN_RAD_S = 0.05
 WAKE_SPEED_M_S = 0.02
 WAKE_SPIN_RAD_S = 0.2
 """An awake part faster than either wakes the sleeping parts it touches."""
+RESLEEP_AFTER_S = 0.1
+"""At rest this long (touching no mover and no ``keep_awake`` part), a woken part sleeps again."""
+RESLEEP_CHECK_STEPS = 5
+"""Physics steps between the checks for parts that may sleep again."""
+FALL_START_S = 0.05
+"""Simulated time every part is awake at the start of :func:`settle_sleeping`: one whose support has
+gone is falling by then (0.5 m/s), far above the rest speed."""
 
 
 def contact_bodies(world: World, body: int, link: int | None = None) -> set[int]:
@@ -51,15 +64,20 @@ def resting_on_something(world: World, bodies) -> list[int]:
 
 class SleepingParts:
     """A context manager: ``asleep`` (body ids) frozen from entry until touched, every part thawed at
-    exit. ``movers`` (the arm, say) always count as moving; ``awake`` lists the parts awake now."""
+    exit. ``movers`` (the arm, say) always count as moving; ``awake`` lists the parts awake now.
+    ``keep_awake`` parts never sleep; the others sleep again after ``resleep_after_s`` at rest
+    (None: a woken part stays awake)."""
 
-    def __init__(self, world: World, asleep, movers=()):
-        self.world, self.movers = world, list(movers)
+    def __init__(self, world: World, asleep, movers=(), keep_awake=(), resleep_after_s: float | None = RESLEEP_AFTER_S):
+        self.world, self.movers, self.keep_awake = world, list(movers), set(keep_awake)
         self._initial = list(asleep)
         self._saved: dict[int, tuple] = {}
         self.awake: list[int] = []
         self.woken = 0
         """How many times a sleeping part was woken."""
+        self.resleep_steps = None if resleep_after_s is None else int(np.ceil(resleep_after_s / world.settings.time_step_s))
+        self._rest_steps: dict[int, int] = {}
+        self._steps = 0
 
     def __enter__(self) -> "SleepingParts":
         self.sleep(self._initial)
@@ -81,8 +99,19 @@ class SleepingParts:
         for b in bodies:
             if b not in self._saved:
                 self._saved[b] = self.world.freeze(b)
+                self._rest_steps.pop(b, None)
                 if b in self.awake:
                     self.awake.remove(b)
+
+    def _sleep_the_still(self) -> None:
+        """Count the steps each awake part has been at rest clear of the movers and ``keep_awake``;
+        put to sleep those that reached ``resleep_steps``."""
+        guarded = set(self.movers) | self.keep_awake
+        for b in [b for b in self.awake if b not in self.keep_awake]:
+            still = at_rest(self.world, b) and not (contact_bodies(self.world, b) & guarded)
+            self._rest_steps[b] = self._rest_steps.get(b, 0) + RESLEEP_CHECK_STEPS if still else 0
+            if self._rest_steps[b] >= self.resleep_steps:
+                self.sleep([b])
 
     def _wake(self, body: int) -> None:
         self.world.thaw(body, self._saved.pop(body))
@@ -90,6 +119,9 @@ class SleepingParts:
         self.woken += 1
 
     def _after_step(self) -> None:
+        self._steps += 1
+        if self.resleep_steps is not None and self._steps % RESLEEP_CHECK_STEPS == 0:
+            self._sleep_the_still()
         if not self._saved:
             return
         moving = self.movers + [b for b in self.awake
@@ -97,3 +129,14 @@ class SleepingParts:
         for m in moving:
             for b in contact_bodies(self.world, m) & self._saved.keys():
                 self._wake(b)
+
+
+def settle_sleeping(world: World, bodies, params: SettleParams = SettleParams()) -> SettleReport:
+    """:func:`cell.clutter.settle` of ``bodies``, simulating only what moves: after ``FALL_START_S``
+    with all of them awake, those at rest on something sleep until touched (a pile after a pick:
+    the parts beside the hole that lost their support fall into it, the rest only cost steps)."""
+    world.step(int(round(FALL_START_S / world.settings.time_step_s)))
+    still = resting_on_something(world, bodies)
+    with SleepingParts(world, still) as sleeping:
+        sleeping.track([b for b in bodies if b not in still])
+        return settle(world, bodies, params)

@@ -25,6 +25,7 @@ from cell.occupancy import occupancy
 from cell.part_catalog import get_part
 from cell.pick_execution import Motion, PickMotions, T_world_body, body_position, execute_pick
 from cell.se3 import inv_T, transform_points
+from cell.sleeping import settle_sleeping
 from perception.object_model import from_part
 from perception.proposal_sources import proposal_rounds
 from perception.segment_memory import SegmentMemory
@@ -241,7 +242,8 @@ def _pick_loop(scene: Scene, s: Scenario, seed: int, refiner: LiveRefiner, tool:
             ok, cause = judge(facts)
             occupancy_before = _occupancy(scene, remaining)
             t1 = time.perf_counter()
-            remaining = _tidy(scene, remaining, (T_world_cam @ gts[prop.gt_index].T_cam_part)[:3, 3])
+            remaining = _tidy(scene, remaining, (T_world_cam @ gts[prop.gt_index].T_cam_part)[:3, 3],
+                              s.execution.sleep_until_touched)
             phases = {**(rep.seconds if rep is not None else {}), "settle": time.perf_counter() - t1}
             sec["execute"] = time.perf_counter() - t0
             sec = {stage: s_ + shaken_s.pop(stage, 0.0) for stage, s_ in sec.items()}
@@ -341,16 +343,17 @@ def planning_confidence(mode: str, refiner_name: str, confidence: np.ndarray, sc
     return confidence * np.asarray(scores, float)
 
 
-def _tidy(scene: Scene, remaining: list[int], centre_m: np.ndarray) -> list[int]:
+def _tidy(scene: Scene, remaining: list[int], centre_m: np.ndarray, sleeping: bool = True) -> list[int]:
     """Remove parts that are out of the bin (picked into the tray, or lost); let the pile settle
-    again around ``centre_m`` (where the part was taken; the rest stays frozen meanwhile)."""
+    again around ``centre_m`` (where the part was taken; the rest stays frozen meanwhile, and the
+    parts near it at rest sleep until touched with ``sleeping``: :func:`cell.sleeping.settle_sleeping`)."""
     world = scene.world
     keep = _in_bin(scene, remaining)
     if keep:
         near = [b for b in keep if np.linalg.norm(body_position(world, b) - centre_m) <= SETTLE_RADIUS_M]
         try:
             with world.frozen([b for b in keep if b not in near]):
-                settle(world, near, SettleParams(timeout_s=0.6))
+                (settle_sleeping if sleeping else settle)(world, near, SettleParams(timeout_s=0.6))
         except FloatingPointError:  # a blow-up (already judged sim_fault): drop what broke, go on
             keep = _in_bin(scene, keep)
     return keep
