@@ -23,7 +23,7 @@ import numpy as np
 from cell.arm import HOME_Q_RAD, Arm
 from cell.bin import BinSpec, inside_inner_volume, inside_tray
 from cell.se3 import T_from_pos_quat, inv_T, transform_points
-from cell.sleeping import SleepingParts, at_rest, contact_bodies, resting_on_something
+from cell.sleeping import RESLEEP_AFTER_S, SleepingParts, at_rest, contact_bodies, resting_on_something
 from cell.tools import ParallelJaw, SuctionCup
 
 MAX_SPEED_M_S = 10.0
@@ -144,8 +144,8 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     """Run the pick in ``world``; the arm ends (teleported) at ``park_q``. With ``freeze_beyond_m``
     (m), parts whose centre is farther than that from the target's stay frozen while it is taken
     out; None simulates them all. With ``sleep_until_touched`` the other parts sleep until the arm
-    or a moving part touches them (:class:`cell.sleeping.SleepingParts`); otherwise they are all
-    awake from the start."""
+    or a moving part touches them and sleep again once at rest (:class:`cell.sleeping.SleepingParts`);
+    otherwise they are all awake from the start until the lift is clear."""
     rep = ExecutionReport()
     p = world.p
     cup = SuctionCup(arm) if motions.tool == "suction" else None
@@ -206,7 +206,9 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
     near = [b for b in part_bodies if b not in far]
     nearby = [bin_body] + [b for b in part_bodies if dist[b] <= NEARBY_M]
     sleepers = resting_on_something(world, [b for b in near if b != target_body]) if sleep_until_touched else []
-    with world.frozen(far), SleepingParts(world, sleepers, movers=[arm.body], keep_awake=[target_body]) as sleeping:
+    resleep = RESLEEP_AFTER_S if sleep_until_touched else None
+    with world.frozen(far), SleepingParts(world, sleepers, movers=[arm.body], keep_awake=[target_body],
+                                          resleep_after_s=resleep) as sleeping:
         sleeping.track([b for b in near if b not in sleepers])
         t0 = time.perf_counter()
         k_free = free_prefix(world, arm, motions.approach, nearby)

@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 
+from cell import pick_execution
 from cell.arm import Arm
 from cell.bin import BinSpec, spawn_bin
 from cell.clutter import settle
@@ -22,7 +23,7 @@ from scenarios.pick_session import PARK_Q_RAD, grasp_errors
 
 
 def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = False, bystander_offset_m=None,
-              freeze_beyond_m=None):
+              freeze_beyond_m=None, sleep_until_touched: bool = True):
     """Pick one part lying alone in the bin, planning on its true pose shifted by ``offset_m``;
     ``check_free_prefix`` also checks where the kinematic part of the approach ends. With
     ``bystander_offset_m`` a cap the planner does not know of is held still that far from the
@@ -60,7 +61,7 @@ def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = Fal
             arm.set_q(PARK_Q_RAD)
         rep = execute_pick(w, arm, PickMotions("suction", mot(plan.to_pregrasp), mot(plan.approach), mot(plan.lift),
                                                mot(plan.transfer)), body, [body, *others], bodies.bin_id, spec,
-                           park_q=PARK_Q_RAD, freeze_beyond_m=freeze_beyond_m)
+                           park_q=PARK_Q_RAD, freeze_beyond_m=freeze_beyond_m, sleep_until_touched=sleep_until_touched)
         gerr, aerr = grasp_errors(plan, T_est, T_true, from_part(1, m))
         facts = PickFacts(planned=True, fault=rep.fault, target_in_tray=rep.target_in_tray,
                           robot_bin_contact=rep.robot_bin_contact, load_bin_contact=rep.load_bin_contact,
@@ -102,6 +103,22 @@ def test_a_part_resting_beside_the_target_sleeps_until_the_lifted_target_touches
     assert ok and rep.parts_woken >= 1
     rep, (ok, _), _ = lone_pick("gearbox_housing", bystander_offset_m=(0.10, 0.0, -0.005))
     assert ok and rep.parts_woken == 0
+
+
+def test_the_awake_cell_puts_no_woken_part_back_to_sleep_before_the_lift_is_clear(monkeypatch):
+    made = []
+
+    class Recorded(pick_execution.SleepingParts):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            made.append(self)
+
+    monkeypatch.setattr(pick_execution, "SleepingParts", Recorded)
+    for sleeping in (True, False):
+        rep, (ok, _), _ = lone_pick("gearbox_housing", bystander_offset_m=(0.0485, 0.0, -0.005),
+                                    sleep_until_touched=sleeping)
+        assert ok
+    assert made[0].resleep_steps > 0 and made[0].keep_awake and made[1].resleep_steps is None
 
 
 def test_the_parts_riding_on_the_carried_one_are_found_through_one_another():
