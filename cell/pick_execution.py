@@ -85,6 +85,9 @@ class ExecutionReport:
     from then on the simulated parts sleep (are frozen) as they come to rest."""
     parts_woken: int = 0
     """How many times during the grasp and lift a sleeping part was woken by a touch."""
+    target_on_tool_after_lift: bool = False
+    """The tool held the target when the lift ended, or the target touched the arm or tool then (a
+    thin clip hooked on the closed fingers rides along without being between them)."""
     seconds: dict = dataclasses.field(default_factory=dict)
 
 
@@ -108,6 +111,16 @@ def riding_on(world, body: int, part_bodies) -> set[int]:
             found.add(b)
             todo.append(b)
     return found
+
+
+def pile_at_rest(world, part_bodies, carried: int, arm_body: int) -> list[int]:
+    """The parts to freeze while the ``carried`` one (-1: none) is taken to the tray: once it is out
+    of the bin nothing touches the pile, so what rests there is frozen until the release is over
+    (Bullet's sleeping does not hold: a dense pile's contact jitter wakes it at once). Not the parts
+    riding on the carried one or on the arm (a frozen rider is a wall in the tool's path), nor one
+    still moving (a part that slid off the fingers falls back on)."""
+    riding = (riding_on(world, carried, part_bodies) if carried >= 0 else set()) | riding_on(world, arm_body, part_bodies)
+    return resting_on_something(world, [b for b in part_bodies if b != carried and b not in riding])
 
 
 def clear_of(world, body: int, others, clearance_m: float) -> bool:
@@ -245,6 +258,7 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
                     # to rest sleep again; those still moving are simulated on
                     sleeping.sleep([o for o in sleeping.awake if o != b and at_rest(world, o)])
             follow(motions.lift, on_lift, from_here=True)
+            rep.target_on_tool_after_lift = held() == target_body or target_body in contact_bodies(world, arm.body)
             rep.held_after_lift = held() >= 0 and rep.grasped_body >= 0
             if rep.grasped_body >= 0 and not rep.held_after_lift:
                 rep.lost_in = "lift"
@@ -252,12 +266,8 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
         rep.parts_woken = sleeping.woken
 
     t0 = time.perf_counter()
-    # once the part is out of the bin nothing touches the pile: it is frozen until the release is
-    # over (Bullet's sleeping does not hold: a dense pile's contact jitter wakes it at once); parts
-    # riding on the carried one are not the pile, and a frozen rider is a wall in the tool's path
     carried = held()
-    riding = riding_on(world, carried, part_bodies) if carried >= 0 else set()
-    with world.frozen([b for b in part_bodies if b != carried and b not in riding]):
+    with world.frozen(sorted(set(pile_at_rest(world, part_bodies, carried, arm.body)) | set(far))):  # far: throughout
         if not rep.fault and rep.held_after_lift:
             follow(motions.transfer, grip_step)
             rep.held_after_transfer = held() >= 0

@@ -4,8 +4,9 @@ A pick succeeds only when the intended part left the bin and rests in the tray. 
 rule that holds names the cause:
 
 1. ``sim_fault``: the physics produced a non-finite state or a body faster than 10 m/s, or the part
-   left both the bin and the tray while the tool held neither it nor another part (it flew off the
-   pile; one carried out on a wrongly taken part is that part's failure, rule 5).
+   left both the bin and the tray while the tool held neither it nor another part and it was not on
+   the tool when the lift ended (it flew off the pile; one carried out on a wrongly taken part is
+   that part's failure, and one hooked on the closed fingers a slip: rule 5).
 2. ``planning_rejection``: no candidate had a collision-free, reachable grasp and path (no motion).
 3. ``wall_contact``: the arm or tool touched the bin during approach, grasp or lift, or the held
    part caught on a wall while being lifted out.
@@ -58,12 +59,14 @@ class PickFacts:
     grasp_state: str = "none"
     grasped_other: bool = False
     grasped_target: bool = False
+    target_on_tool: bool = False
+    """The target touched the tool when the lift ended (held or not)."""
     lost_in: str = ""
 
 
 def judge(f: PickFacts) -> tuple[bool, str]:
     """(success, cause); cause is '' on success, else exactly one of :data:`CAUSES`."""
-    if f.fault or (f.target_left_cell and not (f.grasped_target or f.grasped_other)):
+    if f.fault or (f.target_left_cell and not (f.grasped_target or f.grasped_other or f.target_on_tool)):
         return False, "sim_fault"
     if not f.planned:
         return False, "planning_rejection"

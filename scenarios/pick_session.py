@@ -328,7 +328,8 @@ def _facts(plan, rep, prop, gt: GTInstance, model, T_world_est, T_world_gt, dept
                      robot_bin_contact=rep.robot_bin_contact, load_bin_contact=rep.load_bin_contact,
                      grasp_point_error_m=gerr, axis_error_deg=aerr, tool=plan.tool, grasp_state=rep.grasp_state,
                      grasped_other=rep.grasped_body >= 0 and rep.grasped_body != body,
-                     grasped_target=rep.grasped_body == body, lost_in=rep.lost_in, **base)
+                     grasped_target=rep.grasped_body == body, target_on_tool=rep.target_on_tool_after_lift,
+                     lost_in=rep.lost_in, **base)
 
 
 def planning_confidence(mode: str, refiner_name: str, confidence: np.ndarray, scores) -> np.ndarray:

@@ -11,7 +11,7 @@ from cell.clutter import settle
 from cell.part_body import spawn_part
 from cell.part_catalog import get_part
 from cell.pick_execution import (FREE_CLEARANCE_M, Motion, PickMotions, T_world_body, _check_physics, clear_of,
-                                 execute_pick, free_prefix, riding_on)
+                                 execute_pick, free_prefix, pile_at_rest, riding_on)
 from cell.se3 import make_T
 from cell.sleeping import contact_bodies
 from cell.world import World
@@ -73,7 +73,7 @@ def lone_pick(name: str, offset_m=(0.0, 0.0, 0.0), check_free_prefix: bool = Fal
 
 def test_lone_suction_pick_succeeds():
     rep, (ok, cause), _ = lone_pick("gearbox_housing", check_free_prefix=True)
-    assert rep.grasp_state == "sealed" and rep.target_in_tray
+    assert rep.grasp_state == "sealed" and rep.target_in_tray and rep.target_on_tool_after_lift
     assert ok and cause == ""
     # the approach ran kinematically until near contact, and the lift left the bin behind in physics
     assert rep.approach_teleported_s > 0.2 and rep.lift_clear_after_s is not None
@@ -82,7 +82,7 @@ def test_lone_suction_pick_succeeds():
 def test_suction_pick_offset_onto_an_edge_fails_with_vacuum_leakage():
     # the housing is 48 x 34 mm: 3 cm off, the cup lands over its edge
     rep, (ok, cause), _ = lone_pick("gearbox_housing", offset_m=(0.03, 0.0, 0.0))
-    assert not rep.target_in_tray and rep.grasp_state != "sealed"
+    assert not rep.target_in_tray and rep.grasp_state != "sealed" and not rep.target_on_tool_after_lift
     assert not ok and cause == "vacuum_leakage"
 
 
@@ -138,6 +138,25 @@ def test_the_parts_riding_on_the_carried_one_are_found_through_one_another():
         assert riding_on(w, apart, parts) == set()
 
 
+def test_the_transfer_freezes_the_pile_at_rest_but_not_riders_parts_on_the_arm_or_falling_ones():
+    spec = BinSpec()
+    with World() as w:
+        spawn_bin(w, spec)
+        T_bin = spec.T_world_bin
+        block = spawn_part(w, get_part("stepped_block"), T_bin @ make_T(t=[0.0, 0.0, 0.014]))
+        rider = spawn_part(w, get_part("c_clip"), T_bin @ make_T(t=[0.0, 0.0, 0.031]))
+        under_arm = spawn_part(w, get_part("c_clip"), T_bin @ make_T(t=[0.12, 0.0, 0.004]))
+        arm = spawn_part(w, get_part("round_cap"), T_bin @ make_T(t=[0.12, 0.0, 0.02]))  # a stand-in for the arm
+        resting = spawn_part(w, get_part("hex_cap"), T_bin @ make_T(t=[0.0, 0.12, 0.01]))
+        settle(w, [block, rider, under_arm, arm, resting])
+        falling = spawn_part(w, get_part("hex_cap"), T_bin @ make_T(t=[-0.12, 0.0, 0.15]))
+        w.step(12)
+        parts = [block, rider, under_arm, resting, falling]
+        assert arm in contact_bodies(w, under_arm)
+        assert pile_at_rest(w, parts, block, arm) == [resting]
+        assert pile_at_rest(w, parts, -1, arm) == [block, rider, resting]
+
+
 def test_judge_gives_exactly_one_cause_in_a_fixed_order():
     assert judge(PickFacts(planned=True, target_in_tray=True)) == (True, "")
     assert judge(PickFacts(planned=False)) == (False, "planning_rejection")
@@ -158,6 +177,10 @@ def test_judge_gives_exactly_one_cause_in_a_fixed_order():
     assert judge(PickFacts(planned=True, tool="jaw", grasp_state="closed", grasped_other=True, lost_in="transfer",
                            target_left_cell=True)) == (False, "residual_occlusion")
     assert judge(PickFacts(planned=True, grasp_state="sealed", grasped_other=True)) == (False, "residual_occlusion")
+    # a thin clip hooked on the closed fingers, carried out of the cell on them: a slip, not physics
+    assert judge(PickFacts(planned=True, tool="jaw", grasp_state="empty", target_on_tool=True,
+                           target_left_cell=True)) == (False, "gripper_slip")
+    assert judge(PickFacts(planned=True, tool="jaw", grasp_state="empty", target_left_cell=True)) == (False, "sim_fault")
 
 
 def test_physics_blow_up_is_detected(world):
