@@ -113,16 +113,6 @@ def riding_on(world, body: int, part_bodies) -> set[int]:
     return found
 
 
-def pile_at_rest(world, part_bodies, carried: int, arm_body: int) -> list[int]:
-    """The parts to freeze while the ``carried`` one (-1: none) is taken to the tray: once it is out
-    of the bin nothing touches the pile, so what rests there is frozen until the release is over
-    (Bullet's sleeping does not hold: a dense pile's contact jitter wakes it at once). Not the parts
-    riding on the carried one or on the arm (a frozen rider is a wall in the tool's path), nor one
-    still moving (a part that slid off the fingers falls back on)."""
-    riding = (riding_on(world, carried, part_bodies) if carried >= 0 else set()) | riding_on(world, arm_body, part_bodies)
-    return resting_on_something(world, [b for b in part_bodies if b != carried and b not in riding])
-
-
 def clear_of(world, body: int, others, clearance_m: float) -> bool:
     """True when no link of ``body`` is within ``clearance_m`` of any body in ``others``."""
     return all(not world.p.getClosestPoints(body, o, clearance_m) for o in others)
@@ -266,8 +256,12 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
         rep.parts_woken = sleeping.woken
 
     t0 = time.perf_counter()
+    # once the part is out of the bin nothing touches the pile: it is frozen until the release is
+    # over (Bullet's sleeping does not hold: a dense pile's contact jitter wakes it at once); parts
+    # riding on the carried one are not the pile, and a frozen rider is a wall in the tool's path
     carried = held()
-    with world.frozen(sorted(set(pile_at_rest(world, part_bodies, carried, arm.body)) | set(far))):  # far: throughout
+    riding = riding_on(world, carried, part_bodies) if carried >= 0 else set()
+    with world.frozen([b for b in part_bodies if b != carried and b not in riding]):
         if not rep.fault and rep.held_after_lift:
             follow(motions.transfer, grip_step)
             rep.held_after_transfer = held() >= 0

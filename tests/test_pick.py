@@ -11,7 +11,7 @@ from cell.clutter import settle
 from cell.part_body import spawn_part
 from cell.part_catalog import get_part
 from cell.pick_execution import (FREE_CLEARANCE_M, Motion, PickMotions, T_world_body, _check_physics, clear_of,
-                                 execute_pick, free_prefix, pile_at_rest, riding_on)
+                                 execute_pick, free_prefix, riding_on)
 from cell.se3 import make_T
 from cell.sleeping import contact_bodies
 from cell.world import World
@@ -136,25 +136,6 @@ def test_the_parts_riding_on_the_carried_one_are_found_through_one_another():
         assert block not in contact_bodies(w, cap) and bin_id in contact_bodies(w, block)
         assert riding_on(w, block, parts) == {clip, cap}  # the cap through the clip; never the bin
         assert riding_on(w, apart, parts) == set()
-
-
-def test_the_transfer_freezes_the_pile_at_rest_but_not_riders_parts_on_the_arm_or_falling_ones():
-    spec = BinSpec()
-    with World() as w:
-        spawn_bin(w, spec)
-        T_bin = spec.T_world_bin
-        block = spawn_part(w, get_part("stepped_block"), T_bin @ make_T(t=[0.0, 0.0, 0.014]))
-        rider = spawn_part(w, get_part("c_clip"), T_bin @ make_T(t=[0.0, 0.0, 0.031]))
-        under_arm = spawn_part(w, get_part("c_clip"), T_bin @ make_T(t=[0.12, 0.0, 0.004]))
-        arm = spawn_part(w, get_part("round_cap"), T_bin @ make_T(t=[0.12, 0.0, 0.02]))  # a stand-in for the arm
-        resting = spawn_part(w, get_part("hex_cap"), T_bin @ make_T(t=[0.0, 0.12, 0.01]))
-        settle(w, [block, rider, under_arm, arm, resting])
-        falling = spawn_part(w, get_part("hex_cap"), T_bin @ make_T(t=[-0.12, 0.0, 0.15]))
-        w.step(12)
-        parts = [block, rider, under_arm, resting, falling]
-        assert arm in contact_bodies(w, under_arm)
-        assert pile_at_rest(w, parts, block, arm) == [resting]
-        assert pile_at_rest(w, parts, -1, arm) == [block, rider, resting]
 
 
 def test_judge_gives_exactly_one_cause_in_a_fixed_order():
