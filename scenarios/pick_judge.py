@@ -60,7 +60,7 @@ class PickFacts:
     grasped_other: bool = False
     grasped_target: bool = False
     target_on_tool: bool = False
-    """The target touched the tool when the lift ended (held or not)."""
+    """The tool held or touched the target when the lift ended."""
     lost_in: str = ""
 
 

@@ -137,8 +137,9 @@ class ExecutionSection:
                                       "among wedged parts fail more (the README's Picking measures 100 mm); 0: every part "
                                       "is simulated", 0, 2000)
     sleep_until_touched: bool = _f(True, "during the grasp and lift the other parts sleep (are static) until the arm or "
-                                         "a part faster than 2 cm/s touches them (slower pushes meet a wall): a dense "
-                                         "pick's execute stage takes about a third as long; false: every "
+                                         "a part faster than 2 cm/s touches them (slower pushes meet a wall), and sleep "
+                                         "again after 0.1 s at rest; the settle after a pick simulates only what moves: "
+                                         "a dense pick's execute stage takes about a quarter as long; false: every "
                                          "part is simulated from the start")
 
 
