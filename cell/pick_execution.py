@@ -248,8 +248,9 @@ def execute_pick(world, arm: Arm, motions: PickMotions, target_body: int, part_b
                     # to rest sleep again; those still moving are simulated on
                     sleeping.sleep([o for o in sleeping.awake if o != b and at_rest(world, o)])
             follow(motions.lift, on_lift, from_here=True)
-            rep.target_on_tool_after_lift = held() == target_body or target_body in contact_bodies(world, arm.body)
-            rep.held_after_lift = held() >= 0 and rep.grasped_body >= 0
+            held_now = held()
+            rep.target_on_tool_after_lift = held_now == target_body or target_body in contact_bodies(world, arm.body)
+            rep.held_after_lift = held_now >= 0 and rep.grasped_body >= 0
             if rep.grasped_body >= 0 and not rep.held_after_lift:
                 rep.lost_in = "lift"
         rep.seconds["lift"] = time.perf_counter() - t0
