@@ -12,8 +12,9 @@ in a cascade, hundreds of wakes a pick. Slower pushes meet a sleeping part as a 
 
 A woken part sleeps again once it has been at rest for ``RESLEEP_AFTER_S`` while touching no mover
 and none of the ``keep_awake`` parts (the target): most of the parts a pick wakes are nudged and
-stop, and simulated on at rest they cost as much as moving ones (dense seed 0, 10 picks: a mean of 3
-awake parts moving against 9 awake at rest).
+stop, and simulated on at rest they cost as much as moving ones (the first 10 picks of ``binpick
+bench pick``, before this rule: per step a mean of 0.7-6.9 awake parts moving against 0.9-18.7 awake
+at rest, by pick; 2.4 against 6.9 over the 10).
 """
 from __future__ import annotations
 

@@ -138,9 +138,9 @@ class ExecutionSection:
                                       "is simulated", 0, 2000)
     sleep_until_touched: bool = _f(True, "during the grasp and lift the other parts sleep (are static) until the arm or "
                                          "a part faster than 2 cm/s touches them (slower pushes meet a wall), and sleep "
-                                         "again after 0.1 s at rest; the settle after a pick simulates only what moves: "
-                                         "a dense pick's execute stage takes about a quarter as long; false: every "
-                                         "part is simulated from the start")
+                                         "again after 0.1 s at rest; the settle after a pick simulates only what moves "
+                                         "(the README's Picking measures the speed-up); false: every part is simulated "
+                                         "from the start")
 
 
 @dataclasses.dataclass(frozen=True)
